@@ -1,0 +1,101 @@
+"""Parameter and signal declarations shared by the cores and the FMU adapters.
+
+Each core declares its parameters once, as a tuple of :class:`Param`; the FMU
+adapters, the model descriptions, the SSV files and the README tables are all
+generated from these declarations, so a name, unit, default or range lives in
+exactly one place.  Standard library only (this module runs inside the FMUs).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from .errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a core.
+
+    ``unit`` is an SI unit string as written in the model description
+    (``""`` for dimensionless).  ``minimum``/``maximum`` are inclusive physical
+    bounds (``None``: unbounded).  Integer parameters are enumerations or counts;
+    ``choices`` documents the meaning of each allowed value.
+    """
+
+    name: str
+    default: float | int
+    unit: str
+    description: str
+    minimum: float | int | None = None
+    maximum: float | int | None = None
+    integer: bool = False
+    choices: Mapping[int, str] | None = field(default=None, compare=False)
+
+    def check(self, value):
+        """Return ``value`` converted to the parameter's type, or raise ParameterError."""
+        if self.integer:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+                raise ParameterError(f"parameter {self.name} must be an integer, got {value!r}")
+            value = int(value)
+            if self.choices is not None and value not in self.choices:
+                allowed = ", ".join(f"{k} ({v})" for k, v in self.choices.items())
+                raise ParameterError(f"parameter {self.name} = {value} is not one of {allowed}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f"parameter {self.name} must be a real number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ParameterError(f"parameter {self.name} must be finite, got {value!r}")
+        unit = f" {self.unit}" if self.unit else ""
+        if self.minimum is not None and value < self.minimum:
+            raise ParameterError(
+                f"parameter {self.name} = {value:g}{unit} is below its minimum {self.minimum:g}{unit}")
+        if self.maximum is not None and value > self.maximum:
+            raise ParameterError(
+                f"parameter {self.name} = {value:g}{unit} is above its maximum {self.maximum:g}{unit}")
+        return value
+
+
+@dataclass(frozen=True)
+class Signal:
+    """An input or output of a core: name, SI unit, meaning, and start value (inputs)."""
+
+    name: str
+    unit: str
+    description: str
+    start: float = 0.0
+
+
+def resolve(specs: tuple[Param, ...], values: Mapping[str, object]) -> dict:
+    """Defaults overlaid with ``values``, each checked against its declaration.
+
+    Unknown names are an error (a typo must not silently fall back to a default).
+    """
+    by_name = {p.name: p for p in specs}
+    unknown = sorted(set(values) - set(by_name))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s): {', '.join(unknown)}; "
+                             f"known: {', '.join(by_name)}")
+    out = {}
+    for p in specs:
+        out[p.name] = p.check(values.get(p.name, p.default))
+    return out
+
+
+def check_finite(name: str, value: float, t: float) -> None:
+    """Raise StepError naming the input if ``value`` is NaN or infinite."""
+    if not math.isfinite(value):
+        from .errors import StepError
+        raise StepError(f"input {name} = {value!r} at t = {t:.9g} s is not finite; step refused")
+
+
+def check_step(t: float, h: float, expected: float | None = None, rel: float = 1e-6) -> None:
+    """Raise StepError for a non-positive / non-finite step, or one that differs from ``expected``."""
+    from .errors import StepError
+    if not (math.isfinite(h) and h > 0.0 and math.isfinite(t)):
+        raise StepError(f"invalid communication step h = {h!r} at t = {t!r}")
+    if expected is not None and abs(h - expected) > rel * expected:
+        raise StepError(f"communication step h = {h:.9g} s at t = {t:.9g} s differs from the "
+                        f"sampling period T_s = {expected:.9g} s; set T_s to the step or run at T_s")
