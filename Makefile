@@ -1,0 +1,36 @@
+# Two commands on a fresh machine (python3 >= 3.11 and make):
+#   make run    set up, build the FMUs and SSPs, calibrate if needed, run the paper's
+#               self-sensing runs, print Table IV, write plots to results/
+#   make test   set up, build, run the test suite
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= results
+
+.PHONY: setup fmus run test bench clean calibrate
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test]"
+	touch $@
+
+fmus: setup
+	$(PY) build_fmus.py
+
+run: fmus
+	$(PY) -m deasense.cli table --out $(OUT)
+
+calibrate: fmus
+	$(PY) -m deasense.cli calibrate --out $(OUT)
+	$(PY) build_fmus.py --ssp
+
+test: fmus
+	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf fmus/*.fmu ssp/*.ssp ssp/*.ssv $(OUT) .pytest_cache
