@@ -22,19 +22,21 @@ class Experiment:
 
 EXPERIMENTS = {
     e.name: e for e in (
-        Experiment("Calibration", "Unipolar sine at 0.5 Hz (calibration run)", "Fig. 11",
-                   8.0, False, (-0.12, 1.71, 1.74)),
-        Experiment("SquareWave", "Filtered increasing-amplitude square wave", "Fig. 12",
-                   8.0, True, (-0.66, 1.40, 1.86)),
-        Experiment("Sweep0to2Hz", "Sinesweep from 0 to 2 Hz", "Fig. 13",
-                   8.0, True, (-0.02, 1.17, 1.89)),
-        Experiment("Sweep0to10Hz", "Sinesweep from 0 to 10 Hz", "Fig. 14",
-                   8.0, True, (-0.18, 1.11, 1.73)),
+        Experiment("Calibration", "Unipolar sine at 0.5 Hz, calibration run (uncalibrated estimator)",
+                   "Fig. 11", 10.0, False, None),
+        Experiment("Sine0p5Hz", "Sinewave at 0.5 Hz", "Fig. 11", 10.0, True, (-0.12, 1.71, 1.74)),
+        Experiment("Sweep0to2Hz", "Sinesweep from 0 to 2 Hz", "Fig. 13", 20.0, True,
+                   (-0.02, 1.17, 1.89)),
+        Experiment("Sweep0to10Hz", "Sinesweep from 0 to 10 Hz", "Fig. 14", 20.0, True,
+                   (-0.18, 1.11, 1.73)),
+        Experiment("SquareWave", "Increasing square wave", "Fig. 12", 10.0, True,
+                   (-0.66, 1.40, 1.86)),
     )
 }
 
 #: The experiment packed as the default system ssp/DEASelfSensing.ssp.
 DEFAULT = "Sweep0to2Hz"
 
-#: Table IV order of the paper.
-VALIDATION = ("Calibration", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
+#: Table IV order of the paper.  The 0.5 Hz sine row is a fresh run of the calibration
+#: waveform with another noise seed, evaluated with the calibration fitted on the first.
+VALIDATION = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")

@@ -1,0 +1,33 @@
+"""Shared fixtures: the built FMUs and SSPs (built once per session if missing or stale)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FMU_DIR = ROOT / "fmus"
+SSP_DIR = ROOT / "ssp"
+FMU_NAMES = ("DEAPlant", "Amplifier", "SelfSensingEstimator")
+sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def _stale() -> bool:
+    sources = list((ROOT / "src" / "deasense").rglob("*.py")) + list((SSP_DIR / "src").rglob("*"))
+    sources.append(ROOT / "build_fmus.py")
+    newest = max(p.stat().st_mtime for p in sources if p.is_file())
+    outputs = [FMU_DIR / f"{n}.fmu" for n in FMU_NAMES] + [SSP_DIR / "DEASelfSensing.ssp"]
+    if not all(p.exists() for p in outputs):
+        return True
+    return min(p.stat().st_mtime for p in outputs) < newest
+
+
+@pytest.fixture(scope="session")
+def built():
+    """Paths of the FMUs and the SSP folder, rebuilding them if any source is newer."""
+    if _stale():
+        subprocess.run([sys.executable, str(ROOT / "build_fmus.py")], check=True, cwd=ROOT)
+    return {"fmus": {n: FMU_DIR / f"{n}.fmu" for n in FMU_NAMES}, "ssp": SSP_DIR}

@@ -1,0 +1,69 @@
+"""End-to-end: the SSP through fmpy, against the in-process cores, the stock master and physics."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from deasense.analysis import error_figures
+from deasense.experiments import DEFAULT, EXPERIMENTS
+from deasense.runner import run_ssp
+from deasense.ssp import read_ssp
+from deasense.stock import run_stock
+from deasense.system import run_system
+
+
+def test_every_ssp_validates_and_binds_at_component_level(built):
+    from fmpy.ssp.ssd import read_ssd
+    for name in list(EXPERIMENTS) + ["DEASelfSensing"]:
+        path = built["ssp"] / f"{name}.ssp"
+        read_ssd(str(path), validate=True)
+        s = read_ssp(path)
+        assert set(s.components) == {"amplifier", "plant", "estimator"}
+        assert s.experiment.step_size == pytest.approx(50e-6)
+        assert s.experiment.stop_time > 0
+        est = s.components["estimator"].parameters
+        assert est["model"] == 2 and est["mu"] == 0.7 and est["tau_f"] == 250e-6
+        assert s.components["amplifier"].parameters, "experiment parameters must be bound"
+        inputs = {(c, con.name) for c, comp in s.components.items() for con in comp.connectors
+                  if con.kind == "input"}
+        assert inputs == {(b, bc) for _, _, b, bc in s.connections}
+
+
+def test_runner_and_in_process_cores_give_identical_numbers(built):
+    """The FMU adapters add nothing: every recorded signal is bit-identical."""
+    path = built["ssp"] / f"{DEFAULT}.ssp"
+    fmi = run_ssp(path, stop_time=0.3)
+    ref = run_system(path, stop_time=0.3)
+    assert fmi.names == ref.names
+    np.testing.assert_array_equal(fmi.time, ref.time)
+    for name in fmi.names:
+        np.testing.assert_array_equal(fmi[name], ref[name], err_msg=name)
+
+
+def test_stock_simulate_ssp_gives_the_runners_numbers(built):
+    """The documented stock call (flat .ssv, 50 us) reproduces the runner's run."""
+    path = built["ssp"] / f"{DEFAULT}.ssp"
+    ours = run_ssp(path, stop_time=0.1)
+    stock = run_stock(path, 0.1, 5e-5, built["ssp"] / f"{DEFAULT}.ssv")
+    assert len(stock.time) == len(ours.time) - 1
+    np.testing.assert_allclose(stock.time, ours.time[1:], rtol=0, atol=1e-12)
+    for name in ours.names:
+        np.testing.assert_allclose(stock[name], ours[name][1:], rtol=1e-9, atol=1e-18, err_msg=name)
+
+
+def test_self_sensed_stroke_tracks_the_plant(built):
+    path = built["ssp"] / "Sweep0to2Hz.ssp"
+    result = run_ssp(path, stop_time=1.5)
+    e = error_figures(result)
+    assert e.stroke > 0.5e-3
+    assert abs(e.peak) < 5.0 and e.rms < 2.5, e
+
+
+def test_plant_stroke_converges_with_the_communication_step(built):
+    """Halving the step (25 us, estimator T_s along) moves the stroke by far less than the error budget."""
+    path = built["ssp"] / f"{DEFAULT}.ssp"
+    a = run_ssp(path, stop_time=0.2)
+    b = run_ssp(path, stop_time=0.2, step_size=25e-6, parameters={"estimator.T_s": 25e-6})
+    da, db = a["plant.d"], b["plant.d"][::2]
+    stroke = max(np.ptp(da), 1e-6)
+    assert np.max(np.abs(da - db)) < 2e-3 * max(stroke, 1e-4) + 1e-7
