@@ -1,0 +1,56 @@
+"""Microseconds per 50 us communication step of DEAPlantCore, next to the bare loop.
+
+Run: ``PYTHONPATH=src python benchmarks/bench_plant.py``.  The plant is stepped in the free
+membrane mode (drive 0, the most expensive) with a precomputed 300 V + 100 V 1 kHz input,
+so the loop measures step() and nothing else.  Target: at most 8 us per step.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
+
+from common import bare_loop, best_of, report  # noqa: E402
+
+from deasense.plant import DEAPlantCore  # noqa: E402
+
+H = 50e-6
+N = 20000
+TARGET_US = 8.0
+# One period of the sensing sine is 20 steps; the bias keeps the membrane moving slightly.
+WAVE = [300.0 + 100.0 * math.sin(2.0 * math.pi * 1000.0 * k * H) for k in range(N)]
+
+
+def make_runner(drive: int):
+    core = DEAPlantCore(drive=drive)
+
+    def run(n: int) -> None:
+        core.initialize(0.0)
+        step = core.step
+        wave = WAVE
+        d_in = 4e-3
+        t = 0.0
+        for k in range(n):
+            step(t, H, wave[k], d_in)
+            t += H
+    return run
+
+
+def main() -> None:
+    results = []
+    # Interleave the baseline with each measurement: the machine is shared and noisy.
+    for drive in (0, 1, 2):
+        run = make_runner(drive)
+        us_bare = best_of(bare_loop, N)
+        us_core = best_of(run, N)
+        results.append((drive, us_core, us_bare))
+    for drive, us_core, us_bare in results:
+        print(report(f"DEAPlantCore.step (drive {drive})", us_core, us_bare,
+                     TARGET_US if drive == 0 else None))
+
+
+if __name__ == "__main__":
+    main()
