@@ -68,7 +68,7 @@ def test_interface_contract(built, name):
     md = read_model_description(str(built["fmus"][name]), validate=True)
     assert md.coSimulation.modelIdentifier == name
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
-    assert md.defaultExperiment.stepSize == pytest.approx(50e-6)
+    assert float(md.defaultExperiment.stepSize) == pytest.approx(50e-6)
     variables = {v.name: v for v in md.modelVariables}
     for var, (causality, unit) in INTERFACE[name].items():
         assert var in variables, f"{name}.{var} missing"

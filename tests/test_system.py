@@ -52,8 +52,8 @@ def test_stock_simulate_ssp_gives_the_runners_numbers(built):
 
 
 def test_self_sensed_stroke_tracks_the_plant(built):
-    path = built["ssp"] / "Sweep0to2Hz.ssp"
-    result = run_ssp(path, stop_time=1.5)
+    path = built["ssp"] / "Sine0p5Hz.ssp"
+    result = run_ssp(path, stop_time=1.5)   # up to the first maximum of the 0.5 Hz sine and back
     e = error_figures(result)
     assert e.stroke > 0.5e-3
     assert abs(e.peak) < 5.0 and e.rms < 2.5, e

@@ -57,20 +57,24 @@ class _Progress:
         self.label = label
         self.stream = stream or sys.stderr
         self.t0 = _time.perf_counter()
-        self.every = max(self.total // 200, 1)
+        # a terminal gets a live bar; a log file gets one line per 10 %
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.every = max(self.total // (200 if self.tty else 10), 1)
 
     def update(self, k):
         frac = k / self.total
         elapsed = _time.perf_counter() - self.t0
-        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
         bar = "#" * int(30 * frac)
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  "
-                          f"{elapsed:6.1f}s elapsed, ETA {eta:6.1f}s")
+        text = (f"{self.label} [{bar:<30}] {100 * frac:5.1f}%  "
+                f"{elapsed:6.1f}s elapsed, ETA {eta:6.1f}s")
+        self.stream.write(("\r" + text) if self.tty else (text + "\n"))
         self.stream.flush()
 
     def close(self):
         self.update(self.total)
-        self.stream.write("\n")
+        if self.tty:
+            self.stream.write("\n")
         self.stream.flush()
 
 
@@ -277,7 +281,7 @@ def run_ssp(ssp_path, *, start_time=None, stop_time=None, step_size=None, parame
                 row = data[k + 1]
                 for view, a, b in slices:
                     row[a:b] = view
-                if k % every == 0 and bar:
+                if bar and k % every == 0 and k:
                     bar.update(k)
         except RunError as exc:
             partial = _result(data[:k + 1], t0, h, cols, offsets, slaves, structure, values)
