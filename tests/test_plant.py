@@ -176,7 +176,7 @@ def test_accuracy_against_solve_ivp_sensing_bias():
 def test_accuracy_against_solve_ivp_large_motion():
     k = np.arange(2000)
     u = 1200 + 800 * np.sin(2 * np.pi * 20 * k * H) + 100 * np.sin(2 * np.pi * 1000 * k * H)
-    core, out, r, en = _ref_run(u)
+    core, out, r, en = _ref_run(u, damping=0.08)     # lightly damped: ~0.9 mm of motion at 20 Hz
     assert np.ptp(r[:, 1]) > 5e-4
     rms = np.sqrt(np.mean((out["i"] - r[:, 0]) ** 2) / np.mean(r[:, 0] ** 2))
     assert rms < 3e-4                                              # measured 7.2e-5

@@ -82,7 +82,7 @@ PARAMETERS: tuple[Param, ...] = (
           0.0, 1e9),
     Param("tau_v", 0.2, "s", "relaxation time of the viscoelastic branch", 1e-4, 1e4),
     Param("mass", 3e-3, "kg", "moving mass (inner frame and spring ends)", 1e-6, 10.0),
-    Param("damping", 0.08, "N.s/m", "viscous damping of the stroke", 0.0, 1e3),
+    Param("damping", 0.4, "N.s/m", "viscous damping of the stroke (air, membrane losses, guides; damping ratio ~0.5 at rest)", 0.0, 1e3),
     Param("k_lbs", 24.3, "N/m", "rate of the linear bias spring (LBS)", 0.0, 1e6),
     Param("x_lbs", 14.3e-3, "m", "stroke at which the LBS is unloaded (beyond the range: "
           "pre-compressed, pushing the membrane out of plane)", -1.0, 1.0),
