@@ -76,6 +76,25 @@ def build_fmu(name: str, dest: Path) -> Path:
     return target
 
 
+def write_estimator_example(dest: Path, stop: float = 0.05, h: float = 50e-6) -> Path:
+    """Input file for a standalone ``fmpy simulate`` of the estimator: the exact steady
+    state of a series RC (C = 0.12 nF, Rs = 1.6 MOhm) under 300 V + 100 V at 1 kHz,
+    sampled at the communication points (fmpy interpolates linearly between rows)."""
+    import cmath
+    import math
+    w, C, Rs = 2 * math.pi * 1000.0, 0.12e-9, 1.6e6
+    i1 = 100.0 / complex(Rs, -1.0 / (w * C))
+    path = dest / "SelfSensingEstimator_input.csv"
+    lines = ["time,v,i"]
+    for k in range(int(round(stop / h)) + 1):
+        t = k * h
+        v = 300.0 + 100.0 * math.sin(w * t)
+        i = abs(i1) * math.sin(w * t + cmath.phase(i1))
+        lines.append(f"{t!r},{v!r},{i!r}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmus", action="store_true", help="build the FMUs only")
@@ -88,6 +107,7 @@ def main(argv=None) -> int:
         for name in FMUS:
             path = build_fmu(name, dest)
             print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
+        write_estimator_example(dest)
     if args.ssp or both:
         from deasense.packaging import pack_all
         for path in pack_all(fmu_dir=dest, ssp_dir=ROOT / "ssp"):

@@ -67,3 +67,24 @@ def test_plant_stroke_converges_with_the_communication_step(built):
     da, db = a["plant.d"], b["plant.d"][::2]
     stroke = max(np.ptp(da), 1e-6)
     assert np.max(np.abs(da - db)) < 2e-3 * max(stroke, 1e-4) + 1e-7
+
+
+def test_several_systems_side_by_side_in_one_process(built):
+    """Three systems (two SSPs, one of them twice with another seed) interleaved step by step
+    in one process give exactly the numbers of each run alone."""
+    from deasense.runner import CoSimulation
+    specs = [("Sine0p5Hz", {}), ("SquareWave", {}), ("Sine0p5Hz", {"amplifier.seed": 11})]
+    alone = [run_ssp(built["ssp"] / f"{n}.ssp", stop_time=0.1, parameters=p) for n, p in specs]
+    sims = [CoSimulation(built["ssp"] / f"{n}.ssp", stop_time=0.1, parameters=p) for n, p in specs]
+    try:
+        while not all(s.done for s in sims):
+            for s in sims:
+                s.advance(7)
+        together = [s.result() for s in sims]
+    finally:
+        for s in sims:
+            s.close()
+    for a, b in zip(alone, together):
+        for name in a.names:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert not np.array_equal(together[0]["amplifier.i_meas"], together[2]["amplifier.i_meas"])

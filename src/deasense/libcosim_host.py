@@ -18,7 +18,10 @@ from .results import Result
 
 def run_libcosim(ssp_path, stop_time=None, record=None) -> Result:
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)  # its debug log prints every FMI library call
 
     ssp_path = os.fspath(ssp_path)
     structure = sspfile.read_ssp(ssp_path)

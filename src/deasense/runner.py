@@ -183,40 +183,56 @@ class _Slave:
             self.fmu.freeInstance()
 
 
-def run_ssp(ssp_path, *, start_time=None, stop_time=None, step_size=None, parameter_set=None,
-            parameters=None, record=None, progress=False, initial_connectors="outputs") -> Result:
-    """Run an .ssp archive with the fixed-step Jacobi master described in the module docstring.
+class CoSimulation:
+    """One system of FMUs, stepped by the fixed-step Jacobi master of this module.
+
+    Usable step by step (several systems can be interleaved in one process, a
+    controller can act between steps)::
+
+        with CoSimulation("ssp/Sweep0to2Hz.ssp", stop_time=1.0) as sim:
+            while not sim.done:
+                sim.advance(100)
+            result = sim.result()
 
     ``parameter_set``: an .ssv path or a ``{"component.variable": value}`` dict applied on
     top of the SSD's bindings; ``parameters``: more overrides of the same form.
     ``record``: extra ``component.variable`` outputs to record beside the SSD's output
     connectors.  ``initial_connectors="zero"`` reproduces the stock master's 0.0 start.
     """
-    ssp_path = os.fspath(ssp_path)
-    structure = sspfile.read_ssp(ssp_path)
-    t0, h, n = experiment_of(structure, start_time, stop_time, step_size)
-    values = merge_parameters(structure, parameter_set, parameters)
-    log = []
-    workdir = tempfile.mkdtemp(prefix="deasense_run_")
-    slaves = {}
-    try:
-        with zipfile.ZipFile(ssp_path) as z:
+
+    def __init__(self, ssp_path, *, start_time=None, stop_time=None, step_size=None,
+                 parameter_set=None, parameters=None, record=None, progress=False,
+                 initial_connectors="outputs"):
+        self.path = os.fspath(ssp_path)
+        self.structure = structure = sspfile.read_ssp(self.path)
+        self.t0, self.h, self.n = experiment_of(structure, start_time, stop_time, step_size)
+        self.values = merge_parameters(structure, parameter_set, parameters)
+        self.log = []
+        self.k = 0
+        self._workdir = tempfile.mkdtemp(prefix="deasense_run_")
+        self.slaves = {}
+        try:
+            self._setup(record, initial_connectors)
+        except BaseException:
+            self.close()
+            raise
+        self._bar = _Progress(self.n, os.path.basename(self.path)) if progress else None
+
+    def _setup(self, record, initial_connectors):
+        structure, slaves, log = self.structure, self.slaves, self.log
+        with zipfile.ZipFile(self.path) as z:
             for name, comp in structure.components.items():
-                fmu_path = os.path.join(workdir, f"{name}.fmu")
+                fmu_path = os.path.join(self._workdir, f"{name}.fmu")
                 with open(fmu_path, "wb") as f:
                     f.write(z.read(comp.source))
-                slaves[name] = _Slave(name, fmu_path, workdir, log)
-        # wiring: which outputs feed which inputs
+                slaves[name] = _Slave(name, fmu_path, self._workdir, log)
         for a, ac, b, bc in structure.connections:
             if ac not in slaves[a].outputs:
                 slaves[a].outputs.append(ac)
             if bc not in slaves[b].inputs:
                 slaves[b].inputs.append(bc)
-        recorded = []
-        for name, comp in structure.components.items():
-            for con in comp.connectors:
-                if con.kind == "output" and con.type == "Real":
-                    recorded.append((name, con.name))
+        recorded = [(name, con.name) for name, comp in structure.components.items()
+                    for con in comp.connectors if con.kind == "output" and con.type == "Real"]
         for full in record or ():
             name, _, var = full.partition(".")
             if name not in slaves or var not in slaves[name].variables:
@@ -228,10 +244,9 @@ def run_ssp(ssp_path, *, start_time=None, stop_time=None, step_size=None, parame
                 slaves[name].outputs.append(var)
         for s in slaves.values():
             s.prepare()
-        # initialization
         for name, s in slaves.items():
-            s.fmu.setupExperiment(startTime=t0)
-            for var, value in values[name].items():
+            s.fmu.setupExperiment(startTime=self.t0)
+            for var, value in self.values[name].items():
                 s.set_value(var, value)
             s.fmu.enterInitializationMode()
             s.fmu.exitInitializationMode()
@@ -240,32 +255,48 @@ def run_ssp(ssp_path, *, start_time=None, stop_time=None, step_size=None, parame
         errors = [m for m in log if m[1] in ("ERROR", "FATAL")]
         if errors:
             raise RunError("initialization failed: " + "; ".join(m[2] for m in errors), messages=log)
-        links = []
+        self._links = []
         for a, ac, b, bc in structure.connections:
             sa, sb = slaves[a], slaves[b]
-            links.append((sb.in_buf, sb.inputs.index(bc), sa.out_buf, sa.outputs.index(ac)))
-        for dst, di, src, si in links:
+            self._links.append((sb.in_buf, sb.inputs.index(bc), sa.out_buf, sa.outputs.index(ac)))
+        for dst, di, src, si in self._links:
             dst[di] = src[si] if initial_connectors == "outputs" else 0.0
-        cols = {}
-        for name, var in recorded:
-            cols[f"{name}.{var}"] = (name, slaves[name].outputs.index(var))
         order = list(slaves.values())
-        # one contiguous record row per step: each slave's output buffer goes to a slice
-        offsets, width = {}, 0
+        self._offsets, width = {}, 0
         for s in order:
-            offsets[s.name] = width
+            self._offsets[s.name] = width
             width += s.n_out
-        data = np.empty((n + 1, width))
-        for s in order:
-            data[0, offsets[s.name]:offsets[s.name] + s.n_out] = s.out_view
-        slices = [(s.out_view, offsets[s.name], offsets[s.name] + s.n_out) for s in order]
-        calls = [(s.name, s.c, s._set, s._step, s._get, s.in_vr, s.in_buf, s.n_in,
-                  s.out_vr, s.out_buf, s.n_out) for s in order]
-        bar = _Progress(n, os.path.basename(ssp_path)) if progress else None
-        every = bar.every if bar else n + 1
-        k = 0
+        self._cols = {f"{name}.{var}": (name, slaves[name].outputs.index(var)) for name, var in recorded}
+        self._data = np.empty((self.n + 1, width))
+        self._slices = [(s.out_view, self._offsets[s.name], self._offsets[s.name] + s.n_out)
+                        for s in order]
+        for view, a, b in self._slices:
+            self._data[0, a:b] = view
+        self._calls = [(s.name, s.c, s._set, s._step, s._get, s.in_vr, s.in_buf, s.n_in,
+                        s.out_vr, s.out_buf, s.n_out) for s in order]
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n
+
+    @property
+    def time(self) -> float:
+        return self.t0 + self.k * self.h
+
+    def outputs(self, name: str) -> dict:
+        """Current values of the recorded/connected outputs of component ``name``."""
+        s = self.slaves[name]
+        return dict(zip(s.outputs, s.out_view.tolist()))
+
+    def advance(self, steps: int | None = None) -> None:
+        """Advance by ``steps`` communication steps (default: to the stop time)."""
+        end = self.n if steps is None else min(self.n, self.k + steps)
+        t0, h, calls, links, data, slices = self.t0, self.h, self._calls, self._links, self._data, self._slices
+        bar = self._bar
+        every = bar.every if bar else self.n + 1
+        k = self.k
         try:
-            for k in range(n):
+            while k < end:
                 t = t0 + k * h
                 for name, c, fset, fstep, fget, ivr, ibuf, ni, ovr, obuf, no in calls:
                     if ni and fset(c, ivr, ni, ibuf) > 1:
@@ -278,32 +309,53 @@ def run_ssp(ssp_path, *, start_time=None, stop_time=None, step_size=None, parame
                         raise RunError(f"{name}: fmi2GetReal failed at t = {t:.9g} s")
                 for dst, di, src, si in links:
                     dst[di] = src[si]
-                row = data[k + 1]
+                k += 1
+                row = data[k]
                 for view, a, b in slices:
                     row[a:b] = view
-                if bar and k % every == 0 and k:
+                if bar and k % every == 0:
                     bar.update(k)
         except RunError as exc:
-            partial = _result(data[:k + 1], t0, h, cols, offsets, slaves, structure, values)
-            details = "; ".join(f"{m[0]}: {m[2]}" for m in log if m[1] in ("ERROR", "FATAL", "DISCARD"))
-            raise RunError(f"{exc}" + (f" -- {details}" if details else ""), partial, log) from None
-        if bar:
+            self.k = k
+            details = "; ".join(f"{m[0]}: {m[2]}" for m in self.log
+                                if m[1] in ("ERROR", "FATAL", "DISCARD"))
+            raise RunError(f"{exc}" + (f" -- {details}" if details else ""),
+                           self.result(), self.log) from None
+        self.k = k
+        if bar and self.done:
             bar.close()
-        result = _result(data, t0, h, cols, offsets, slaves, structure, values)
-        result.meta["log"] = [list(m) for m in log]
-        return result
-    finally:
-        for s in slaves.values():
+            self._bar = None
+
+    def result(self) -> Result:
+        """The rows recorded so far (row 0: after initialization)."""
+        data = self._data[:self.k + 1]
+        time = self.t0 + self.h * np.arange(data.shape[0])
+        signals = {full: data[:, self._offsets[name] + idx].copy()
+                   for full, (name, idx) in self._cols.items()}
+        meta = {"system": self.structure.name, "start_time": self.t0, "step_size": self.h,
+                "master": "deasense runner (Jacobi, fmpy FMU2Slave)",
+                "parameters": {c: dict(p) for c, p in self.values.items()},
+                "log": [list(m) for m in self.log]}
+        return Result(time, signals, meta)
+
+    def close(self) -> None:
+        for s in self.slaves.values():
             try:
                 s.close()
             except Exception:
                 pass
-        shutil.rmtree(workdir, ignore_errors=True)
+        self.slaves = {}
+        shutil.rmtree(self._workdir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
-def _result(data, t0, h, cols, offsets, slaves, structure, values):
-    time = t0 + h * np.arange(data.shape[0])
-    signals = {full: data[:, offsets[name] + idx].copy() for full, (name, idx) in cols.items()}
-    meta = {"system": structure.name, "start_time": t0, "step_size": h,
-            "parameters": {c: {k: v for k, v in p.items()} for c, p in values.items()}}
-    return Result(time, signals, meta)
+def run_ssp(ssp_path, **kwargs) -> Result:
+    """Run an .ssp to its stop time with :class:`CoSimulation` (same keyword arguments)."""
+    with CoSimulation(ssp_path, **kwargs) as sim:
+        sim.advance()
+        return sim.result()
