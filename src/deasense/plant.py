@@ -31,9 +31,21 @@ within a few microseconds per step):
 3. the forces at t + h (with v_C(t + h)) give the second half kick, damping taken implicitly.
 
 The error is second order in the mechanical motion only, which is slow (tens of Hz) against
-the 20 kHz step: the current stays within 1e-4 RMS of a solve_ivp (rtol 1e-10) solution of
-the same equations even for a 0.9 mm, 20 Hz motion (tests/test_plant.py).  For drive 1 and
-2 the stroke is kinematic (stage formula / held d_in) and only steps 2-3 run.
+the 20 kHz step: the RMS current error against a solve_ivp (rtol 1e-10) solution of the same
+equations is 2e-4 even for a lightly damped 1.1 mm, 20 Hz motion
+(tests/test_plant.py).  For drive 1 and 2 the stroke is kinematic (stage formula / held d_in)
+and only steps 2-3 run.
+
+Defaults (the paper's device, NOTES 2; measured in tests/test_plant.py): a 5 mm wide annulus
+(frames r 5 / 10 mm, electrodes 6-8.9 mm), so C(d) = C0 (1 + d^2 / (5 mm)^2).  At rest (0 V)
+d = 1.30 mm, C = 0.090 nF; at 2.5 kV d = 5.35 mm, C = 0.180 nF (C doubles over the 4.05 mm
+stroke; (dC/dd)/C is 0.10 /mm at rest, 0.18-0.20 /mm from mid-range up).  Mid-range C = 0.121 nF,
+Rs C = 191 us (Rs 1.19-2.29 MOhm), Rl ~ 20 GOhm.  The field at 2.5 kV is 91.5 MV/m
+(E_bd 100 MV/m): doubling C at 2.5 kV needs E >= 62.5 MV/m sqrt(2) lam(rest), so the margin
+cannot be much larger.  First resonance 19.4 Hz at rest, damping ratio 0.47.  Quasi-static
+sweep: jump up at 1.85 kV (1.99 -> 4.82 mm), jump down at 1.0 kV (3.77 -> 1.39 mm); the
+viscoelastic overstress (mu_v) holds the snap back: peak 17 mm/s in a 250 V/s ramp, 32 mm/s
+in a 0.5 Hz 0-2.4 kV sine.
 
 Energy book-keeping (outputs): energy_in = integral of v i; energy_dissipated in Rs and Rl;
 energy_converted = work of F_el on the mechanics; energy_stored = q^2 / 2C, so
@@ -63,13 +75,13 @@ PARAMETERS: tuple[Param, ...] = (
     Param("stage_freq", 1.0, "Hz", "frequency of the linear stage motion (drive 1)", 0.0, 1000.0),
     Param("stage_offset", 0.0, "m", "stroke at the bottom of the stage travel (drive 1); "
           "d = stage_offset + stage_stroke/2 (1 - cos(2 pi stage_freq (t - t0)))", -0.03, 0.03),
-    Param("r_in", 7e-3, "m", "radius of the rigid inner frame (inner edge of the membrane)",
+    Param("r_in", 5e-3, "m", "radius of the rigid inner frame (inner edge of the membrane)",
           1e-4, 0.5),
-    Param("r_out", 15e-3, "m", "radius of the rigid outer frame (outer edge of the membrane)",
+    Param("r_out", 10e-3, "m", "radius of the rigid outer frame (outer edge of the membrane)",
           1e-4, 0.5),
-    Param("r_el_in", 8e-3, "m", "inner radius of the electrodes (r_in <= r_el_in < r_el_out)",
+    Param("r_el_in", 6e-3, "m", "inner radius of the electrodes (r_in <= r_el_in < r_el_out)",
           1e-4, 0.5),
-    Param("r_el_out", 10.5e-3, "m", "outer radius of the electrodes (r_el_out <= r_out)",
+    Param("r_el_out", 8.9e-3, "m", "outer radius of the electrodes (r_el_out <= r_out)",
           1e-4, 0.5),
     Param("t_film", 50e-6, "m", "thickness of the film before pre-stretch", 1e-7, 1e-2),
     Param("t0", 40e-6, "m", "thickness of the pre-stretched flat membrane (t0 <= t_film)",
@@ -78,27 +90,27 @@ PARAMETERS: tuple[Param, ...] = (
     Param("C10", 0.1e6, "Pa", "Yeoh coefficient C10 (shear modulus mu = 2 C10)", 1.0, 1e9),
     Param("C20", 0.0, "Pa", "Yeoh coefficient C20 (strain stiffening; 0: neo-Hookean)",
           0.0, 1e9),
-    Param("mu_v", 0.02e6, "Pa", "modulus of the viscoelastic (Maxwell) branch; 0 disables it",
+    Param("mu_v", 0.04e6, "Pa", "modulus of the viscoelastic (Maxwell) branch; 0 disables it",
           0.0, 1e9),
     Param("tau_v", 0.2, "s", "relaxation time of the viscoelastic branch", 1e-4, 1e4),
-    Param("mass", 3e-3, "kg", "moving mass (inner frame and spring ends)", 1e-6, 10.0),
-    Param("damping", 0.4, "N.s/m", "viscous damping of the stroke (air, membrane losses, guides; damping ratio ~0.5 at rest)", 0.0, 1e3),
-    Param("k_lbs", 24.3, "N/m", "rate of the linear bias spring (LBS)", 0.0, 1e6),
-    Param("x_lbs", 14.3e-3, "m", "stroke at which the LBS is unloaded (beyond the range: "
+    Param("mass", 4e-3, "kg", "moving mass (inner frame and spring ends)", 1e-6, 10.0),
+    Param("damping", 0.47, "N.s/m", "viscous damping of the stroke (air, membrane losses, guides; damping ratio ~0.5 at rest)", 0.0, 1e3),
+    Param("k_lbs", 23.2, "N/m", "rate of the linear bias spring (LBS)", 0.0, 1e6),
+    Param("x_lbs", 11.9e-3, "m", "stroke at which the LBS is unloaded (beyond the range: "
           "pre-compressed, pushing the membrane out of plane)", -1.0, 1.0),
     Param("k_nbs", 158.0, "N/m", "axial rate of each bar of the NBS (von Mises truss)",
           0.0, 1e6),
-    Param("L_nbs", 6.93e-3, "m", "free length of each NBS bar", 1e-5, 1.0),
-    Param("a_nbs", 5e-3, "m", "axial span of each NBS bar when the truss is flat "
+    Param("L_nbs", 6.05e-3, "m", "free length of each NBS bar", 1e-5, 1.0),
+    Param("a_nbs", 4.25e-3, "m", "axial span of each NBS bar when the truss is flat "
           "(a_nbs < L_nbs: pre-compressed, negative rate)", 1e-5, 1.0),
-    Param("x_nbs", 4.25e-3, "m", "stroke at which the NBS truss is flat (its unstable point)",
+    Param("x_nbs", 3.15e-3, "m", "stroke at which the NBS truss is flat (its unstable point)",
           -1.0, 1.0),
     Param("R_a", 100e3, "Ohm", "external series resistance Ra (cables, filter) of eq. (2)",
           0.0, 1e9),
-    Param("R_e0", 0.64e6, "Ohm", "resistance of one electrode of the flat membrane", 1.0, 1e10),
-    Param("beta_h", 1.0, "", "electrode resistance: linear coefficient of the viscoelastic "
+    Param("R_e0", 0.51e6, "Ohm", "resistance of one electrode of the flat membrane", 1.0, 1e10),
+    Param("beta_h", 0.4, "", "electrode resistance: linear coefficient of the viscoelastic "
           "overstress strain (hysteresis in d)", -1e3, 1e3),
-    Param("beta_r", 4.0, "", "electrode resistance: quadratic coefficient of the overstress "
+    Param("beta_r", 0.6, "", "electrode resistance: quadratic coefficient of the overstress "
           "strain (rise with the mechanical frequency); beta_h^2 < 4 beta_r", 0.0, 1e4),
     Param("rho_l", 1e11, "Ohm.m", "volume resistivity of the film (Rl C = rho_l eps0 eps_r)",
           1e3, 1e20),
