@@ -52,11 +52,21 @@ def test_stock_simulate_ssp_gives_the_runners_numbers(built):
 
 
 def test_self_sensed_stroke_tracks_the_plant(built):
-    path = built["ssp"] / "Sine0p5Hz.ssp"
-    result = run_ssp(path, stop_time=1.5)   # up to the first maximum of the 0.5 Hz sine and back
+    """Up to the first maximum of the 0.5 Hz sine and back, with the default noise
+    (measured: RMS 0.97 %, peak 3.17 % of the 3.35 mm stroke)."""
+    result = run_ssp(built["ssp"] / "Sine0p5Hz.ssp", stop_time=1.5)
     e = error_figures(result)
-    assert e.stroke > 0.5e-3
-    assert abs(e.peak) < 5.0 and e.rms < 2.5, e
+    assert e.stroke > 3e-3
+    assert abs(e.mean) < 0.5 and e.rms < 1.3 and abs(e.peak) < 4.0, e
+
+
+def test_without_measurement_noise_the_error_is_calibration_and_delay_only(built):
+    """Noise off: what is left is the cubic calibration's residual and the filter delay
+    (measured: RMS 0.67 %, peak 1.65 %, the largest at the rest position before the first rise)."""
+    result = run_ssp(built["ssp"] / "Sine0p5Hz.ssp", stop_time=2.5,
+                     parameters={"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0})
+    e = error_figures(result)
+    assert e.rms < 0.8 and abs(e.peak) < 2.0, e
 
 
 def test_plant_stroke_converges_with_the_communication_step(built):
@@ -88,3 +98,13 @@ def test_several_systems_side_by_side_in_one_process(built):
         for name in a.names:
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert not np.array_equal(together[0]["amplifier.i_meas"], together[2]["amplifier.i_meas"])
+
+
+def test_shipped_calibration_is_current():
+    """ssp/src/calibration.ssv was produced by `deasense calibrate` from the current cores and
+    calibration run (its fingerprint), not typed in or left stale."""
+    from deasense.cli import CALIBRATION, calibration_state
+    assert CALIBRATION.exists()
+    text = CALIBRATION.read_text()
+    assert "Written by `deasense calibrate`" in text
+    assert calibration_state() == "current", "run `make calibrate` and commit ssp/src/calibration.ssv"

@@ -190,15 +190,45 @@ def cmd_table(args):
     return 0
 
 
-def cmd_variables(args):
+def variable_table(fmu_path) -> str:
+    """Markdown table of an FMU's variables, from its model description."""
     from fmpy import read_model_description
-    md = read_model_description(args.fmu)
-    print(f"| name | causality | type | unit | start | min | max | description |")
-    print("|---|---|---|---|---|---|---|---|")
-    for v in md.modelVariables:
-        fmt = lambda x: "" if x is None else str(x)
-        print(f"| `{v.name}` | {v.causality} | {v.type} | {fmt(v.unit)} | {fmt(v.start)} | "
-              f"{fmt(v.min)} | {fmt(v.max)} | {fmt(v.description)} |")
+    md = read_model_description(str(fmu_path))
+    fmt = lambda x: "" if x is None else str(x).replace("|", "/")  # noqa: E731
+    order = {"input": 0, "output": 1, "parameter": 2}
+    lines = ["| name | causality | type | unit | start | min | max | description |",
+             "|---|---|---|---|---|---|---|---|"]
+    for v in sorted(md.modelVariables, key=lambda v: (order.get(v.causality, 3), v.valueReference)):
+        lines.append(f"| `{v.name}` | {v.causality} | {v.type} | {fmt(v.unit)} | {fmt(v.start)} | "
+                     f"{fmt(v.min)} | {fmt(v.max)} | {fmt(v.description)} |")
+    return "\n".join(lines)
+
+
+BEGIN, END = "<!-- BEGIN VARIABLES (deasense variables --readme) -->", "<!-- END VARIABLES -->"
+
+
+def readme_variables() -> str:
+    parts = [BEGIN]
+    for name in ("DEAPlant", "Amplifier", "SelfSensingEstimator"):
+        from fmpy import read_model_description
+        md = read_model_description(str(FMU_DIR / f"{name}.fmu"))
+        parts.append(f"\n#### {name}\n\n{md.description}\n\n{variable_table(FMU_DIR / f'{name}.fmu')}\n")
+    parts.append(END)
+    return "\n".join(parts)
+
+
+def cmd_variables(args):
+    if args.readme:
+        readme = ROOT / "README.md"
+        text = readme.read_text()
+        if BEGIN not in text or END not in text:
+            raise SystemExit(f"{readme} has no {BEGIN} ... {END} block")
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        readme.write_text(head + readme_variables() + tail)
+        print(f"updated the variable tables in {readme}")
+        return 0
+    print(variable_table(args.fmu))
     return 0
 
 
@@ -230,7 +260,8 @@ def main(argv=None):
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_table)
     v = sub.add_parser("variables", help="print the variable table of an FMU (markdown)")
-    v.add_argument("fmu")
+    v.add_argument("fmu", nargs="?")
+    v.add_argument("--readme", action="store_true", help="rewrite the tables in README.md")
     v.set_defaults(func=cmd_variables)
     args = ap.parse_args(argv)
     try:
