@@ -158,6 +158,20 @@ def cmd_calibrate(args):
     return 0
 
 
+def _calibration_check(result, path):
+    """C_hat against the plant's stroke in a validation run, with the bound polynomial."""
+    import numpy as np
+    from .analysis import SETTLE_TIME
+    from .calibration import polynomial
+    from .plots import plot_calibration
+    p = result.meta["parameters"]["estimator"]
+    coef = [p[k] for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")]
+    keep = result.time >= result.time[0] + SETTLE_TIME
+    poly = np.vectorize(lambda c: polynomial(c, *coef))
+    return plot_calibration(result["estimator.C_hat"][keep], result["plant.d"][keep], poly, path,
+                            coef[0])
+
+
 def cmd_table(args):
     from .analysis import error_figures, format_table
     from .experiments import EXPERIMENTS, VALIDATION
@@ -182,6 +196,8 @@ def cmd_table(args):
         sim = result.time[-1] - result.time[0]
         print(f"{name}: {sim:.1f} s simulated in {wall:.1f} s ({sim / wall:.2f}x real time), "
               f"stroke {e.stroke * 1e3:.2f} mm; wrote {', '.join(str(f) for f in files)}")
+        if name == "Sine0p5Hz":
+            _calibration_check(result, out / "calibration_check.png")
     table = format_table(rows, paper)
     print("\nTable IV, self-sensing errors d_hat - d in % of each run's stroke range "
           "(this simulation | the paper):")
