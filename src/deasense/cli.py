@@ -199,10 +199,21 @@ def cmd_table(args):
         if name == "Sine0p5Hz":
             _calibration_check(result, out / "calibration_check.png")
     table = format_table(rows, paper)
-    print("\nTable IV, self-sensing errors d_hat - d in % of each run's stroke range "
-          "(this simulation | the paper):")
-    print(table)
-    (out / "table_iv.txt").write_text(table + "\n")
+    text = ("Table IV, self-sensing errors d_hat - d in % of each run's stroke range "
+            "(this simulation | the paper):\n" + table + "\n")
+    if not args.no_noise_free:
+        # The same runs with the measurement noise switched off (the calibration kept), on
+        # the in-process cores (bit-identical to the FMUs, 4x faster): what is left is the
+        # cubic calibration and the filter delay, i.e. the estimator's systematic error.
+        quiet = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0}
+        rows0 = []
+        for name in VALIDATION:
+            result = simulate(SSP_DIR / f"{name}.ssp", "cores", parameters=quiet)
+            rows0.append((EXPERIMENTS[name].title, error_figures(result)))
+        text += ("\nThe same runs without measurement noise (v_noise = i_noise = 0; "
+                 "calibration, filters and delays unchanged):\n" + format_table(rows0, paper) + "\n")
+    print("\n" + text, end="")
+    (out / "table_iv.txt").write_text(text)
     return 0
 
 
@@ -273,6 +284,8 @@ def main(argv=None):
     t.add_argument("--out", default="results")
     t.add_argument("--master", choices=("runner", "stock", "cores"), default="runner")
     t.add_argument("--recalibrate", action="store_true")
+    t.add_argument("--no-noise-free", action="store_true",
+                   help="skip the second table (the same runs without measurement noise)")
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_table)
     v = sub.add_parser("variables", help="print the variable table of an FMU (markdown)")
