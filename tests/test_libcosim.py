@@ -15,12 +15,12 @@ import pytest
 
 pytest.importorskip("libcosimpy")
 
-from deasense.experiments import DEFAULT  # noqa: E402
+from deasense.experiments import EXPERIMENTS  # noqa: E402
 from deasense.libcosim_host import run_libcosim  # noqa: E402
 from deasense.runner import run_ssp  # noqa: E402
 
 
-@pytest.mark.parametrize("name", ["Sine0p5Hz", DEFAULT])
+@pytest.mark.parametrize("name", sorted(EXPERIMENTS) + ["DEASelfSensing"])
 def test_libcosim_agrees_with_the_fmpy_runner(built, name):
     path = built["ssp"] / f"{name}.ssp"
     theirs = run_libcosim(path, stop_time=0.25)
@@ -30,5 +30,8 @@ def test_libcosim_agrees_with_the_fmpy_runner(built, name):
         a, b = theirs[sig][1:], ours[sig][1:]
         scale = max(np.max(np.abs(b)), 1e-30)
         assert np.max(np.abs(a - b)) <= 1e-9 * scale, sig
-    # the bindings were applied by libcosim: the stroke moves and d_hat is calibrated
-    assert np.ptp(theirs["plant.d"][1:]) > 0 and np.max(theirs["estimator.d_hat"][1:]) > 1e-3
+    # libcosim applied the bindings itself: the waveform moves the membrane, and d_hat is
+    # the calibrated stroke (1-2 mm at rest) except in the uncalibrated calibration run
+    assert np.ptp(theirs["plant.d"][1:]) > 0
+    calibrated = EXPERIMENTS[name].calibrated if name in EXPERIMENTS else True
+    assert (np.max(theirs["estimator.d_hat"][1:]) > 1e-3) == calibrated

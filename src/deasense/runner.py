@@ -317,7 +317,7 @@ class CoSimulation:
                     bar.update(k)
         except RunError as exc:
             self.k = k
-            details = "; ".join(f"{m[0]}: {m[2]}" for m in self.log
+            details = "; ".join(m[2] for m in self.log
                                 if m[1] in ("ERROR", "FATAL", "DISCARD"))
             raise RunError(f"{exc}" + (f" -- {details}" if details else ""),
                            self.result(), self.log) from None
