@@ -51,6 +51,10 @@ def test_estimator_on_the_example_rc_data(built):
     csv = built["fmus"]["DEAPlant"].parent / "SelfSensingEstimator_input.csv"
     inp = np.genfromtxt(csv, delimiter=",", names=True)
     r = simulate_fmu(str(built["fmus"]["SelfSensingEstimator"]), input=inp)
-    # model 2 (forward Euler) reads C low by (w T_s)^2/12-ish and Rs high (tests/test_models.py)
-    assert r["C_hat"][-1] == pytest.approx(0.12e-9, rel=0.01)
-    assert r["Rs_hat"][-1] == pytest.approx(1.6e6, rel=0.15)
+    # model 2 (forward Euler) on exact RC data converges to the values its extraction
+    # predicts: C (T_s/2)/K and Rs + K/C with K = tan(w T_s/2)/w (tests/test_models.py)
+    import math
+    w, C, Rs, Ts = 2 * math.pi * 1000.0, 0.12e-9, 1.6e6, 50e-6
+    K = math.tan(w * Ts / 2) / w
+    assert r["C_hat"][-1] == pytest.approx(C * (Ts / 2) / K, rel=1e-3)      # 0.119 nF
+    assert r["Rs_hat"][-1] == pytest.approx(Rs + K / C, rel=1e-3)          # 1.81 MOhm

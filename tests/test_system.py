@@ -70,13 +70,18 @@ def test_without_measurement_noise_the_error_is_calibration_and_delay_only(built
 
 
 def test_plant_stroke_converges_with_the_communication_step(built):
-    """Halving the step (25 us, estimator T_s along) moves the stroke by far less than the error budget."""
-    path = built["ssp"] / f"{DEFAULT}.ssp"
-    a = run_ssp(path, stop_time=0.2)
-    b = run_ssp(path, stop_time=0.2, step_size=25e-6, parameters={"estimator.T_s": 25e-6})
-    da, db = a["plant.d"], b["plant.d"][::2]
-    stroke = max(np.ptp(da), 1e-6)
-    assert np.max(np.abs(da - db)) < 2e-3 * max(stroke, 1e-4) + 1e-7
+    """Halving the step (25 us, estimator T_s along) with the membrane moving (5 Hz sine,
+    1.1 mm in 0.4 s).  Same-time difference: measured 6.4e-4 of the stroke, almost all of it
+    the 25 us of extra first-order-hold latency at 50 us; compared 25 us apart: 9e-5."""
+    path = built["ssp"] / "Sine0p5Hz.ssp"
+    fast = {"amplifier.sine_freq": 5.0}
+    a = run_ssp(path, stop_time=0.4, parameters=fast)
+    b = run_ssp(path, stop_time=0.4, step_size=25e-6, parameters=dict(fast, **{"estimator.T_s": 25e-6}))
+    da = a["plant.d"]
+    stroke = np.ptp(da)
+    assert stroke > 1e-3
+    assert np.max(np.abs(da - b["plant.d"][::2])) < 1e-3 * stroke
+    assert np.max(np.abs(da[1:] - b["plant.d"][1::2][:da.size - 1])) < 2e-4 * stroke
 
 
 def test_several_systems_side_by_side_in_one_process(built):

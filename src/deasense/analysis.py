@@ -26,6 +26,9 @@ def self_sensing_error(time, d, d_hat, settle_time=SETTLE_TIME):
     """Error d_hat - d in % of the run's stroke range (max d - min d), after ``settle_time``."""
     time, d, d_hat = (np.asarray(x, dtype=float) for x in (time, d, d_hat))
     keep = time >= time[0] + settle_time
+    if not keep.any():
+        raise ValueError(f"the run ({time[-1] - time[0]:g} s) is shorter than the {settle_time:g} s "
+                         "settling time excluded from the error figures")
     d, d_hat = d[keep], d_hat[keep]
     stroke = float(d.max() - d.min())
     if not stroke > 0:
@@ -40,6 +43,10 @@ def error_figures(result, settle_time=SETTLE_TIME) -> Errors:
         raise ValueError("non-finite self-sensing error")
     k = int(np.argmax(np.abs(err)))
     return Errors(float(err.mean()), float(np.sqrt(np.mean(err ** 2))), float(err[k]), stroke, err.size)
+
+
+#: Below this stroke range a percentage of it says little; the CLI adds a warning.
+SMALL_STROKE = 0.5e-3
 
 
 def format_table(rows, paper=None) -> str:

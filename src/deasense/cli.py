@@ -78,36 +78,85 @@ def cmd_run(args):
     wall = time.perf_counter() - t
     name = Path(args.ssp).stem
     files = _save(result, Path(args.out), name, name, plot=not args.no_plot)
-    sim = result.time[-1] - result.time[0]
-    print(f"{name}: {len(result.time) - 1} steps of {result.meta.get('step_size', 0) * 1e6:.0f} us, "
+    h = result.meta["step_size"]
+    steps = result.meta.get("steps", len(result.time) - 1)
+    sim = steps * h
+    print(f"{name}: {steps} steps of {h * 1e6:.0f} us, "
           f"{sim:.3f} s simulated in {wall:.1f} s ({sim / wall:.2f}x real time)")
-    if "plant.d" in result and "estimator.d_hat" in result:
-        e = error_figures(result)
-        print(f"self-sensing error: mean {e.mean:+.2f} %, RMS {e.rms:.2f} %, peak {abs(e.peak):.2f} % "
-              f"of the {e.stroke * 1e3:.3f} mm stroke")
     for f in files:
         print(f"wrote {f}")
+    if "plant.d" in result and "estimator.d_hat" in result:
+        from .analysis import SETTLE_TIME, SMALL_STROKE
+        if sim <= SETTLE_TIME:
+            print(f"no error figures: the run is not longer than the {SETTLE_TIME} s settling time")
+            return 0
+        e = error_figures(result)
+        um = e.stroke * 1e6 / 100.0
+        print(f"self-sensing error: mean {e.mean:+.2f} %, RMS {e.rms:.2f} %, peak {abs(e.peak):.2f} % "
+              f"of the {e.stroke * 1e3:.3f} mm stroke (mean {e.mean * um:+.1f} um, RMS "
+              f"{e.rms * um:.1f} um, peak {abs(e.peak) * um:.1f} um)")
+        if e.stroke < SMALL_STROKE:
+            print(f"note: the stroke range is only {e.stroke * 1e6:.0f} um; percentages of it are "
+                  "not comparable with the paper's (run longer to cover the waveform)")
     return 0
 
 
 # ---- calibration ------------------------------------------------------------------------
+#: Modules that cannot change a simulation's numbers (left out of the fingerprint).
+_NOT_NUMERIC = {"cli", "plots", "analysis", "runner", "stock", "system", "results", "packaging",
+                "experiments", "ssp", "libcosim_host"}
+
+
+def _fmu_sources(name):
+    """{relative path: bytes} of the deasense package copy inside fmus/<name>.fmu."""
+    import zipfile
+    out = {}
+    with zipfile.ZipFile(FMU_DIR / f"{name}.fmu") as z:
+        for n in z.namelist():
+            parts = n.split("/")
+            if len(parts) >= 3 and parts[0] == "resources" and parts[1].startswith("_deasense_") \
+                    and n.endswith(".py"):
+                out["/".join(parts[2:])] = z.read(n)
+    return out
+
+
+def fmus_are_current() -> bool:
+    """True when every FMU carries exactly the package sources of src/deasense."""
+    src = Path(__file__).resolve().parent
+    mine = {str(p.relative_to(src)): p.read_bytes() for p in src.rglob("*.py")}
+    try:
+        return all(_fmu_sources(n) == mine for n in ("DEAPlant", "Amplifier", "SelfSensingEstimator"))
+    except FileNotFoundError:
+        return False
+
+
 def calibration_fingerprint() -> str:
-    """Hash of everything the calibration depends on: the calibration run and the core sources."""
+    """Hash of what the calibration depends on: the calibration run (SSD with its bindings)
+    and the model code inside the FMUs that run it (not the working tree's sources, which
+    may differ from the FMUs until build_fmus.py is run)."""
     from .packaging import compose_ssd
     h = hashlib.sha256(compose_ssd("Calibration", SSP_DIR)[0])
-    src = Path(__file__).resolve().parent
-    for f in sorted(src.glob("*.py")):
-        if f.stem in ("cli", "plots", "analysis", "runner", "stock", "system", "results", "packaging",
-                      "experiments", "ssp"):
-            continue
-        h.update(f.read_bytes())
+    for name in ("Amplifier", "DEAPlant", "SelfSensingEstimator"):
+        for rel, data in sorted(_fmu_sources(name).items()):
+            if "/" not in rel and rel[:-3] in _NOT_NUMERIC:
+                continue
+            h.update(rel.encode())
+            h.update(data)
     return h.hexdigest()[:16]
+
+
+def _warn_if_fmus_stale():
+    if not fmus_are_current():
+        print("warning: fmus/*.fmu do not hold the current src/deasense; run `python build_fmus.py` "
+              "(the runs below use the FMUs as built)", file=sys.stderr)
 
 
 def calibration_state():
     """'missing', 'stale' or 'current'."""
     if not CALIBRATION.exists():
         return "missing"
+    if not all((FMU_DIR / f"{n}.fmu").exists() for n in ("Amplifier", "DEAPlant", "SelfSensingEstimator")):
+        return "stale"
     m = re.search(r"fingerprint: (\w+)", CALIBRATION.read_text())
     return "current" if m and m.group(1) == calibration_fingerprint() else "stale"
 
@@ -150,6 +199,7 @@ def calibrate(out: Path, progress=True, master="runner"):
 
 
 def cmd_calibrate(args):
+    _warn_if_fmus_stale()
     fit, _ = calibrate(Path(args.out), progress=not args.quiet)
     from .packaging import pack_all
     pack_all(FMU_DIR, SSP_DIR)
@@ -177,6 +227,7 @@ def cmd_table(args):
     from .experiments import EXPERIMENTS, VALIDATION
     from .packaging import pack_all
     out = Path(args.out)
+    _warn_if_fmus_stale()
     state = calibration_state()
     if state != "current" or args.recalibrate:
         print(f"calibration is {state if not args.recalibrate else 'requested'}: running the calibration experiment")
@@ -245,6 +296,8 @@ def readme_variables() -> str:
 
 
 def cmd_variables(args):
+    if not args.readme and not args.fmu:
+        raise SystemExit("deasense variables: give an .fmu (or --readme)")
     if args.readme:
         readme = ROOT / "README.md"
         text = readme.read_text()

@@ -106,8 +106,10 @@ def experiment_of(structure, start_time=None, stop_time=None, step_size=None):
     if not (h > 0 and t1 > t0):
         raise ValueError(f"invalid experiment: start {t0}, stop {t1}, step {h}")
     n = int(round((t1 - t0) / h))
-    if abs(n * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
-        n = int(np.ceil((t1 - t0) / h))
+    if n < 1 or abs(n * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
+        # fixed step only: the estimator cannot take a shorter last step
+        raise ValueError(f"the run from {t0:g} s to {t1:g} s is not a whole number of "
+                         f"{h:g} s communication steps")
     return t0, h, n
 
 
@@ -204,6 +206,9 @@ class CoSimulation:
                  parameter_set=None, parameters=None, record=None, progress=False,
                  initial_connectors="outputs"):
         self.path = os.fspath(ssp_path)
+        if not zipfile.is_zipfile(self.path):
+            raise ValueError(f"{self.path} is not an .ssp archive (build one with build_fmus.py; "
+                             "a bare .ssd has no FMUs to run)")
         self.structure = structure = sspfile.read_ssp(self.path)
         self.t0, self.h, self.n = experiment_of(structure, start_time, stop_time, step_size)
         self.values = merge_parameters(structure, parameter_set, parameters)

@@ -37,5 +37,10 @@ def run_stock(ssp_path, stop_time, step_size, ssv_path) -> Result:
     rows = rows[:n]
     names = [nm for nm in rows.dtype.names if nm != "time"]
     time = step_size * np.arange(1, n + 1)
+    from .runner import merge_parameters
+    from .ssp import read_ssp
+    values = merge_parameters(read_ssp(ssp_path), ssv_path)
     return Result(time, {nm: np.asarray(rows[nm], dtype=float) for nm in names},
-                  {"master": "fmpy.ssp.simulation.simulate_ssp"})
+                  {"master": "fmpy.ssp.simulation.simulate_ssp", "start_time": 0.0,
+                   "step_size": step_size, "steps": n, "parameters": values,
+                   "first_row": "t0 + h (the stock master records no row after initialization)"})
