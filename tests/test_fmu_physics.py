@@ -92,3 +92,28 @@ def test_cli_run_writes_results(built, tmp_path, capsys):
     a, b = Result.load(tmp_path / "Sine0p5Hz.csv"), Result.load(tmp_path / "Sine0p5Hz.npz")
     assert len(a.time) == 4001 and a.names == b.names
     np.testing.assert_array_equal(a["plant.d"], b["plant.d"])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--stop-time", "0.00012"], "whole number"),
+    (["--set", "plant.nope=1"], "no variable 'nope'"),
+])
+def test_cli_rejects_bad_runs_with_a_message(built, tmp_path, capsys, argv, needle):
+    from deasense.cli import main
+    rc = main(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--out", str(tmp_path), "--quiet"] + argv)
+    assert rc == 1 and needle in capsys.readouterr().err
+
+
+def test_cli_rejects_a_bare_ssd(built, tmp_path, capsys):
+    from deasense.cli import main
+    rc = main(["run", str(built["ssp"] / "src" / "DEASelfSensing.ssd"), "--out", str(tmp_path)])
+    assert rc == 1 and "not an .ssp archive" in capsys.readouterr().err
+
+
+def test_stock_results_carry_what_the_reports_need(built, tmp_path):
+    from deasense.cli import _calibration_check
+    from deasense.stock import run_stock
+    r = run_stock(built["ssp"] / "Sine0p5Hz.ssp", 0.2, 5e-5, built["ssp"] / "Sine0p5Hz.ssv")
+    assert r.meta["steps"] == 4000 and r.meta["step_size"] == 5e-5
+    assert r.meta["parameters"]["estimator"]["mu"] == 0.7
+    assert _calibration_check(r, tmp_path / "c.png").stat().st_size > 1000
