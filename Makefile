@@ -33,4 +33,4 @@ bench: setup
 	$(PY) benchmarks/run_all.py
 
 clean:
-	rm -rf fmus/*.fmu ssp/*.ssp ssp/*.ssv $(OUT) .pytest_cache
+	rm -rf fmus/*.fmu fmus/*.csv fmus/fmi3 ssp/*.ssp ssp/*.ssv $(OUT) .pytest_cache

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Build the three FMUs into fmus/ and pack the .ssp archives into ssp/.
+"""Build the three FMUs into fmus/ (FMI 2.0; FMI 3.0 copies in fmus/fmi3/) and pack the
+.ssp archives into ssp/.
 
     python build_fmus.py            # FMUs + all SSPs
     python build_fmus.py --fmus     # FMUs only
@@ -100,6 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fmus", action="store_true", help="build the FMUs only")
     ap.add_argument("--ssp", action="store_true", help="pack the SSPs only")
     ap.add_argument("--dest", default=str(ROOT / "fmus"), help="FMU output folder (default fmus/)")
+    ap.add_argument("--no-fmi3", action="store_true",
+                    help="skip the FMI 3.0 builds (fmus/fmi3/*.fmu, made with pythonfmu3)")
     args = ap.parse_args(argv)
     both = not (args.fmus or args.ssp)
     dest = Path(args.dest)
@@ -108,6 +111,11 @@ def main(argv=None) -> int:
             path = build_fmu(name, dest)
             print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
         write_estimator_example(dest)
+        if not args.no_fmi3:
+            from deasense.fmi3.build import build_fmu3
+            for name in FMUS:
+                path = build_fmu3(name, dest / "fmi3")
+                print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
     if args.ssp or both:
         from deasense.packaging import pack_all
         for path in pack_all(fmu_dir=dest, ssp_dir=ROOT / "ssp"):

@@ -3,25 +3,22 @@ from ..amplifier import AmplifierCore
 from ..estimator import SelfSensingEstimatorCore
 from ..plant import DEAPlantCore
 from .base import CoreAdapter
+from .descriptions import DESCRIPTIONS, STOP_TIME
 
 
 class DEAPlantAdapter(CoreAdapter):
     CORE = DEAPlantCore
-    DESCRIPTION = ("Circular out-of-plane dielectric elastomer actuator biased by a negative-rate "
-                   "bistable spring and a linear spring: membrane electro-mechanics and the RC "
-                   "circuit of eq. (3) with C(d), Rs(d), Rl(d) (Rizzello et al., Sec. II).")
-    STOP_TIME = 0.05
+    DESCRIPTION = DESCRIPTIONS["DEAPlant"]
+    STOP_TIME = STOP_TIME
 
 
 class AmplifierAdapter(CoreAdapter):
     CORE = AmplifierCore
-    DESCRIPTION = ("High-voltage amplifier with sensing injection (Trek 610E-like limits) and the "
-                   "voltage/current measurement chain: noise, anti-alias filter, ADC quantization.")
-    STOP_TIME = 0.05
+    DESCRIPTION = DESCRIPTIONS["Amplifier"]
+    STOP_TIME = STOP_TIME
 
 
 class SelfSensingEstimatorAdapter(CoreAdapter):
     CORE = SelfSensingEstimatorCore
-    DESCRIPTION = ("Self-sensing estimator of Rizzello et al., Sec. III: RLS on the DEA electrical "
-                   "model, prefilter F(z), comb/notch post filter and the C -> d calibration polynomial.")
-    STOP_TIME = 0.05
+    DESCRIPTION = DESCRIPTIONS["SelfSensingEstimator"]
+    STOP_TIME = STOP_TIME
