@@ -39,26 +39,26 @@ from __future__ import annotations
 
 import ctypes
 import math
-from operator import attrgetter
 from xml.etree.ElementTree import SubElement
 
 from pythonfmu3 import (DefaultExperiment, Float64, Fmi3Causality, Fmi3Initial, Fmi3Slave,
                         Fmi3Status, Fmi3Variability, Int32, Unit)
 
 from .. import __version__
-from ..errors import DeasenseError
+from ..fmi.lifecycle import CoreBinding
 from ..fmi.units import UNITS
 
 _STATUS = {"info": Fmi3Status.ok, "warning": Fmi3Status.warning, "error": Fmi3Status.error}
 
 
-class CoreAdapter3(Fmi3Slave):
+class CoreAdapter3(CoreBinding, Fmi3Slave):
     """Base of the three FMI 3 FMUs; subclasses set CORE, DESCRIPTION and the stop time."""
 
     CORE = None
     DESCRIPTION = ""
     STOP_TIME = 1.0
     STEP_SIZE = 50e-6
+    STATUS = _STATUS
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -70,18 +70,17 @@ class CoreAdapter3(Fmi3Slave):
         self.description = self.DESCRIPTION
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=self.STOP_TIME,
                                                     step_size=self.STEP_SIZE)
+        self._bind_core()
         self._specs = {}
         used = set()
         # FMI 3.0 requires exactly one independent variable: the time of the last
         # communication point (t0, then t + h after each accepted step).
-        self._time = 0.0
         self.register_variable(Float64("time", causality=Fmi3Causality.independent,
                                        variability=Fmi3Variability.continuous,
                                        description="simulation time",
                                        unit=self._unit("time", "s", used),
                                        getter=lambda: self._time))
         for p in core.PARAMETERS:
-            setattr(self, p.name, p.default)
             self._specs[p.name] = p
             desc = p.description
             if p.choices:
@@ -96,7 +95,6 @@ class CoreAdapter3(Fmi3Slave):
                               description=desc, unit=self._unit(p.name, p.unit, used))
             self.register_variable(var)
         for s in core.INPUTS:
-            setattr(self, s.name, s.start)
             self._specs[s.name] = s
             self.register_variable(Float64(s.name, causality=Fmi3Causality.input,
                                            variability=Fmi3Variability.continuous,
@@ -110,14 +108,6 @@ class CoreAdapter3(Fmi3Slave):
                                            unit=self._unit(s.name, s.unit, used),
                                            getter=self._output_getter(s.name)))
         self.register_units([Unit(u, **UNITS[u]) for u in sorted(used)])
-        self._read_inputs = attrgetter(*[s.name for s in core.INPUTS])
-        self._t0 = 0.0
-        self._error = None
-        self._core_params = {}
-        # A core exists from instantiation on, so outputs can be read at any time;
-        # it is rebuilt from the parameters when initialization mode ends.
-        self._core = core()
-        self._core.initialize(0.0)
 
     @staticmethod
     def _unit(name, unit, used):
@@ -128,89 +118,19 @@ class CoreAdapter3(Fmi3Slave):
         used.add(unit)
         return unit
 
-    def _output_getter(self, name):
-        return lambda: getattr(self._core, name)
-
-    # ---- FMI life cycle -------------------------------------------------------------
+    # ---- FMI life cycle: the shared CoreBinding does the work -------------------------
+    # (pythonfmu3 never calls setup_experiment: the start time stays 0, see above)
     def exit_initialization_mode(self):
-        params = {p.name: getattr(self, p.name) for p in self.CORE.PARAMETERS}
-        try:
-            core = self.CORE(**params)
-            core.initialize(self._t0)
-        except DeasenseError as exc:
-            self._error = f"{self.instance_name}: {exc}"
-            self.log(self._error, Fmi3Status.error)
-            return
-        except Exception as exc:  # never let an exception become fmi3Fatal
-            self._error = f"{self.instance_name}: internal error during initialization: {exc!r}"
-            self.log(self._error, Fmi3Status.error)
-            return
-        self._core = core
-        self._core_params = params
-        self._drain()
+        self._exit_initialization()
 
     def do_step(self, current_time, step_size):
-        if self._error is not None:
-            self.log(f"{self._error}; step at t = {current_time:.9g} s refused", Fmi3Status.error)
-            return False
-        core = self._core
-        try:
-            inputs = self._read_inputs(self)
-            if len(self.CORE.INPUTS) == 1:
-                core.step(current_time, step_size, inputs)
-            else:
-                core.step(current_time, step_size, *inputs)
-        except DeasenseError as exc:
-            self.log(f"{self.instance_name}: {exc}", Fmi3Status.error)
-            self._drain()
-            return False
-        except Exception as exc:
-            self.log(f"{self.instance_name}: internal error at t = {current_time:.9g} s: {exc!r}",
-                     Fmi3Status.error)
-            return False
-        self._time = current_time + step_size
-        if getattr(core, "messages", None):
-            self._drain()
-        return True
+        return self._step(current_time, step_size)
 
-    def _drain(self):
-        messages = getattr(self._core, "messages", None)
-        if messages:
-            for severity, text in messages:
-                self.log(f"{self.instance_name}: {text}", _STATUS.get(severity, Fmi3Status.ok))
-            messages.clear()
-
-    # ---- FMU state: parameters, inputs and the whole core state ---------------------
     def _get_fmu_state(self):
-        return {
-            "parameters": {p.name: getattr(self, p.name) for p in self.CORE.PARAMETERS},
-            "inputs": {s.name: getattr(self, s.name) for s in self.CORE.INPUTS},
-            "core_parameters": dict(self._core_params),
-            "core": self._core.get_state(),
-            "t0": self._t0,
-            "time": self._time,
-            "error": self._error,
-        }
+        return self._state()
 
     def _set_fmu_state(self, state):
-        try:
-            if "invalid" in state:
-                raise ValueError(state["invalid"])
-            for name, value in state["parameters"].items():
-                setattr(self, name, value)
-            for name, value in state["inputs"].items():
-                setattr(self, name, value)
-            if self._core_params != state["core_parameters"]:
-                self._core_params = dict(state["core_parameters"])
-                self._core = self.CORE(**self._core_params)
-                self._core.initialize(state["t0"])
-            self._core.set_state(state["core"])
-            self._t0 = state["t0"]
-            self._time = state["time"]
-            self._error = state["error"]
-        except Exception as exc:  # a foreign or corrupt state: refuse every later step
-            self._error = f"{self.instance_name}: cannot restore the FMU state: {exc}"
-            self.log(self._error, Fmi3Status.error)
+        self._restore(state)
 
     # ---- value access: a wrong value reference must not become fmi3Fatal ------------
     # pythonfmu3 raises TypeError/KeyError for a reference of another type or an unknown
@@ -218,8 +138,9 @@ class CoreAdapter3(Fmi3Slave):
     # (measured).  Instead the call is logged as an error and the instance refuses
     # every later step (a setter or getter cannot return a status from Python).
     def _bad_access(self, what, vrs, exc):
-        self._error = f"{self.instance_name}: {what} of value reference(s) {list(vrs)} failed: {type(exc).__name__}: {exc}"
-        self.log(self._error, Fmi3Status.error)
+        self._error = (f"{self.instance_name}: {what} of value reference(s) {list(vrs)} failed: "
+                       f"{type(exc).__name__}: {exc}")
+        self._log_error(self._error)
 
     @staticmethod
     def _fmu_state_from_bytes(state):
