@@ -175,3 +175,18 @@ def test_several_instances_in_one_process_are_independent(built):
     finally:
         for f in (a, b, p, q):
             f.close()
+
+
+def test_many_instantiations_and_resets_in_one_process(built):
+    """pythonfmu 0.7.0 releases a reference to the entry module's namespace at every
+    fmi2Instantiate; without the compensation in the generated entry module this fails
+    after a few cycles ("module has no attribute ...") or crashes."""
+    path = built["fmus"]["SelfSensingEstimator"]
+    for k in range(60):
+        fmu = FMUDriver(path, f"cycle{k}")
+        try:
+            fmu.fmu.reset()
+            fmu.initialize({})
+            fmu.step(0.0, H, **estimator_inputs(0))
+        finally:
+            fmu.close()
