@@ -17,14 +17,10 @@ the next.
 from __future__ import annotations
 
 import argparse
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
-SRC = ROOT / "src" / "deasense"
 sys.path.insert(0, str(ROOT / "src"))
 
 from deasense import __version__  # noqa: E402
@@ -59,22 +55,10 @@ def package_name(name: str) -> str:
 
 
 def build_fmu(name: str, dest: Path) -> Path:
-    adapter = FMUS[name]
+    from deasense.fmi.build import build_fmu_with
     pkg = package_name(name)
-    with tempfile.TemporaryDirectory(prefix=f"build_{name}_") as tmp:
-        tmp = Path(tmp)
-        shutil.copytree(SRC, tmp / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        script = tmp / f"{pkg}_entry.py"
-        script.write_text(ENTRY.format(name=name, adapter=adapter, package=pkg, version=__version__))
-        dest.mkdir(parents=True, exist_ok=True)
-        target = dest / f"{name}.fmu"
-        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(target),
-               "--handle-state", "--serialize-state", str(tmp / pkg)]
-        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
-        if proc.returncode != 0:
-            sys.stderr.write(proc.stdout + proc.stderr)
-            raise SystemExit(f"building {name}.fmu failed")
-    return target
+    entry = ENTRY.format(name=name, adapter=FMUS[name], package=pkg, version=__version__)
+    return build_fmu_with("pythonfmu", name, pkg, entry, dest)
 
 
 def write_estimator_example(dest: Path, stop: float = 0.05, h: float = 50e-6) -> Path:

@@ -20,15 +20,12 @@ compensating reference.
 from __future__ import annotations
 
 import argparse
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from .. import __version__
+from ..fmi.build import build_fmu_with
 
-SRC = Path(__file__).resolve().parents[1]          # the deasense package
 _REPO = Path(__file__).resolve().parents[3]
 ROOT = _REPO if (_REPO / "build_fmus.py").exists() else Path.cwd()
 
@@ -57,26 +54,9 @@ def package_name(name: str) -> str:
 
 def build_fmu3(name: str, dest: Path) -> Path:
     """Build ``dest/<name>.fmu`` (FMI 3.0 CS) and return its path."""
-    adapter = FMUS[name]
     pkg = package_name(name)
-    dest = Path(dest)
-    with tempfile.TemporaryDirectory(prefix=f"build3_{name}_") as tmp:
-        tmp = Path(tmp)
-        shutil.copytree(SRC, tmp / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        script = tmp / f"{pkg}_entry.py"
-        script.write_text(ENTRY.format(name=name, adapter=adapter, package=pkg, version=__version__))
-        dest.mkdir(parents=True, exist_ok=True)
-        out = tmp / "out"
-        cmd = [sys.executable, "-m", "pythonfmu3", "build", "-f", str(script), "-d", str(out),
-               "--handle-state", "--serialize-state", str(tmp / pkg)]
-        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
-        built = out / f"{name}.fmu"
-        if proc.returncode != 0 or not built.exists():
-            sys.stderr.write(proc.stdout + proc.stderr)
-            raise RuntimeError(f"building FMI 3 {name}.fmu failed")
-        target = dest / f"{name}.fmu"
-        shutil.move(str(built), str(target))
-    return target
+    entry = ENTRY.format(name=name, adapter=FMUS[name], package=pkg, version=__version__)
+    return build_fmu_with("pythonfmu3", name, pkg, entry, dest)
 
 
 def main(argv=None) -> int:
