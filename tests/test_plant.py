@@ -166,7 +166,7 @@ def test_accuracy_against_solve_ivp_sensing_bias():
     k = np.arange(2000)                                            # 0.1 s
     u = 300 + 100 * np.sin(2 * np.pi * 1000 * k * H)               # from the 0 V equilibrium
     core, out, r, en = _ref_run(u)
-    assert np.ptp(r[:, 1]) > 5e-6                                  # the membrane moves (8.2 um)
+    assert np.ptp(r[:, 1]) > 5e-6                                  # the membrane moves (9.0 um)
     rms = np.sqrt(np.mean((out["i"] - r[:, 0]) ** 2) / np.mean(r[:, 0] ** 2))
     assert rms < 1e-6                                              # measured 2.5e-7 (issue: 1e-3)
     assert np.max(np.abs(out["d"] - r[:, 1])) < 5e-10              # measured 4.5e-11
@@ -177,14 +177,14 @@ def test_accuracy_against_solve_ivp_sensing_bias():
 def test_accuracy_against_solve_ivp_large_motion():
     k = np.arange(2000)
     u = 1200 + 800 * np.sin(2 * np.pi * 20 * k * H) + 100 * np.sin(2 * np.pi * 1000 * k * H)
-    core, out, r, en = _ref_run(u, damping=0.08)     # lightly damped: 1.1 mm of motion at 20 Hz
-    assert np.ptp(r[:, 1]) > 8e-4                                  # measured 1.08 mm
+    core, out, r, en = _ref_run(u, damping=0.08)     # lightly damped: 1.9 mm of motion at 20 Hz
+    assert np.ptp(r[:, 1]) > 1.5e-3                                # measured 1.95 mm
     rms = np.sqrt(np.mean((out["i"] - r[:, 0]) ** 2) / np.mean(r[:, 0] ** 2))
-    assert rms < 6e-4                                              # measured 2.0e-4
-    assert np.max(np.abs(out["d"] - r[:, 1])) < 6e-8               # measured 1.8e-8
-    assert abs(out["energy_converted"][-1] / en[3] - 1) < 1.5e-4   # measured 3.8e-5
-    assert abs(out["energy_dissipated"][-1] / (en[1] + en[2]) - 1) < 1e-3   # measured 3.0e-4
-    assert abs(out["energy_in"][-1] / en[0] - 1) < 3e-4            # measured 7.8e-5
+    assert rms < 1e-3                                              # measured 3.3e-4
+    assert np.max(np.abs(out["d"] - r[:, 1])) < 3e-7               # measured 1.0e-7 (5e-5 of it)
+    assert abs(out["energy_converted"][-1] / en[3] - 1) < 3e-4     # measured 9.4e-5
+    assert abs(out["energy_dissipated"][-1] / (en[1] + en[2]) - 1) < 6e-4   # measured 1.9e-4
+    assert abs(out["energy_in"][-1] / en[0] - 1) < 1.5e-4          # measured 3.1e-5
 
 
 def test_stroke_converges_with_the_step():
@@ -216,15 +216,15 @@ def test_initial_equilibrium_is_static_and_stays_at_rest():
     core.initialize()
     d0 = core.d
     assert d0 == pytest.approx(_scipy_root(core.params, 0.0, 0.0, 3.5e-3), abs=1e-12)
-    assert 1.25e-3 < d0 < 1.35e-3                                    # measured 1.300 mm
+    assert 2.25e-3 < d0 < 2.38e-3                                    # measured 2.314 mm
     out = run(core, np.zeros(2000), names=("d", "i"))
     assert np.max(np.abs(out["d"] - d0)) < 1e-12
     assert np.max(np.abs(out["i"])) < 1e-15
 
 
-# lower branch below the fold at 2.02 mm (1000 V: 1.39 mm, 1800 V: 1.82 mm); 2500 V: 5.35 mm
-@pytest.mark.parametrize("v_end,bracket", [(1000.0, (1.3e-3, 2.0e-3)), (1800.0, (1.3e-3, 2.0e-3)),
-                                           (2500.0, (4.5e-3, 6.5e-3))])
+# lower branch below the fold at 3.02 mm (1000 V: 2.42 mm, 1700 V: 2.74 mm); 2500 V: 5.73 mm
+@pytest.mark.parametrize("v_end,bracket", [(1000.0, (2.3e-3, 3.0e-3)), (1700.0, (2.3e-3, 3.0e-3)),
+                                           (2500.0, (5.0e-3, 7.0e-3))])
 def test_settled_stroke_matches_scipy_force_balance(v_end, bracket):
     h = 5e-4                                                       # statics: a coarse step is fine
     n_ramp, n_hold = 2000, 12000                                   # 1 s ramp, 6 s hold (creep)
@@ -247,7 +247,7 @@ def test_quasi_static_sweep_shows_nbs_hysteresis():
     up, down = d[:n], d[n:][::-1]
     vv = u[:n]
     area = np.trapezoid(down - up, vv)                             # loop area of d(v) [m V]
-    assert 3.2 < area < 4.2                                        # measured 3.69 m V (static 2.43)
+    assert 2.7 < area < 3.4                                        # measured 3.05 m V (static 1.98)
     # fold voltages of the static curve v(d) = sqrt(R(d) / (1/2 dC/dd)) (Rl/(Rs+Rl)), by scipy
     p = core.params
     k = ref.constants(p)
@@ -256,15 +256,15 @@ def test_quasi_static_sweep_shows_nbs_hysteresis():
         c, rs, rl, dc, f_mem, f_bias = ref.parts(p, k, dd, dd * dd / k["w"] ** 2)
         vc = math.sqrt(max(f_mem - f_bias, 0.0) / (0.5 * dc))
         return vc * (rs + rl) / rl
-    v_up = -minimize_scalar(lambda x: -v_of_d(x), bounds=(1.5e-3, 3e-3), method="bounded",
+    v_up = -minimize_scalar(lambda x: -v_of_d(x), bounds=(2.5e-3, 3.7e-3), method="bounded",
                             options={"xatol": 1e-10}).fun
-    v_down = minimize_scalar(v_of_d, bounds=(3e-3, 4.8e-3), method="bounded",
+    v_down = minimize_scalar(v_of_d, bounds=(3.7e-3, 5.2e-3), method="bounded",
                              options={"xatol": 1e-10}).fun
-    assert 1820 < v_up < 1880 and 970 < v_down < 1020              # measured 1851 / 997 V
+    assert 1795 < v_up < 1850 and 960 < v_down < 1010              # measured 1822 / 984 V
     # The snap through the NBS's unstable point x_nbs lags the static fold: passing a fold is
     # slow, and the viscoelastic overstress resists the fast snap until it relaxes (tau_v), more
-    # so on the way down where the net rate is smaller.  Measured at 250 V/s: folds 1851 / 997 V,
-    # crossings 1982 / 725 V.
+    # so on the way down where the net rate is smaller.  Measured at 250 V/s: folds 1822 / 984 V,
+    # crossings 1962 / 717 V.
     v_cross_up = vv[np.argmax(up > p["x_nbs"])]
     v_cross_down = vv[np.nonzero(down < p["x_nbs"])[0].max()]
     assert v_up + 80 < v_cross_up < v_up + 200
@@ -275,11 +275,11 @@ def test_quasi_static_sweep_shows_nbs_hysteresis():
     s_down = quasi_static_sweep(p, vs[::-1], s_up[-1])[::-1]
     assert vs[np.argmax(np.diff(s_up)) + 1] == pytest.approx(v_up, abs=5.0)
     assert vs[np.argmax(np.diff(s_down))] == pytest.approx(v_down, abs=5.0)
-    assert 2.6e-3 < np.max(np.diff(s_up)) < 3.0e-3                 # jump up 1.99 -> 4.82 mm
-    assert 2.2e-3 < np.max(np.diff(s_down)) < 2.6e-3               # jump down 3.77 -> 1.39 mm
+    assert 2.1e-3 < np.max(np.diff(s_up)) < 2.5e-3                 # jump up 2.98 -> 5.27 mm
+    assert 1.8e-3 < np.max(np.diff(s_down)) < 2.2e-3               # jump down 4.42 -> 2.41 mm
     stroke = s_up[-1] - s_up[0]
-    assert 3.9e-3 < stroke < 4.2e-3                                # 4.05 mm for 0-2.5 kV
-    assert 2.2 < np.trapezoid(np.array(s_down) - np.array(s_up), vs) < 2.7   # measured 2.43
+    assert 3.3e-3 < stroke < 3.55e-3                               # 3.42 mm for 0-2.5 kV
+    assert 1.8 < np.trapezoid(np.array(s_down) - np.array(s_up), vs) < 2.2   # measured 1.98
 
 
 # ---------------------------------------------------------------------------- geometry, parts
@@ -318,36 +318,37 @@ def test_capacitance_follows_the_cone_geometry():
 
 def test_default_operating_figures():
     """The defaults of the paper's device (NOTES 2): a 5 mm wide annulus (r 5-10 mm), C ~ 0.12 nF
-    and Rs C ~ 190 us mid-range, C doubling over the 0-2.5 kV stroke, first resonance ~20 Hz with
-    a damping ratio ~0.5, the field at 2.5 kV ~8 % below breakdown."""
+    and Rs C ~ 190 us mid-range, C nearly doubling over the 0-2.5 kV stroke, which starts from a
+    rest position pre-deflected to about half the membrane width, first resonance ~25 Hz with a
+    damping ratio ~0.5, the field at 2.5 kV ~5 % below breakdown."""
     core = DEAPlantCore()
     p, k = core.params, ref.constants(core.params)
     assert k["w"] == pytest.approx(5e-3)
     d_lo = static_stroke(p, 0.0)
     d_hi = quasi_static_sweep(p, np.arange(0.0, 2501.0, 10.0))[-1]
-    assert 1.25e-3 < d_lo < 1.35e-3 and 5.30e-3 < d_hi < 5.40e-3    # measured 1.300 / 5.350 mm
+    assert 2.25e-3 < d_lo < 2.38e-3 and 5.68e-3 < d_hi < 5.78e-3    # measured 2.314 / 5.733 mm
     # the only equilibrium at 0 V between -20 and 30 mm, and a stable one
     ds = np.linspace(-20e-3, 30e-3, 5001)
     net = np.array([ref.static_net(p, k, x, 0.0) for x in ds])
     assert np.count_nonzero(np.diff(np.sign(net))) == 1
     assert _scipy_root(p, 0.0, -20e-3, 30e-3) == pytest.approx(d_lo, abs=1e-12)
     c_lo, c_hi = (membrane.capacitance(d, k["c0"], k["w"]) for d in (d_lo, d_hi))
-    assert 0.088e-9 < c_lo < 0.092e-9 and 0.178e-9 < c_hi < 0.183e-9   # measured 0.0898 / 0.1805 nF
-    assert 2.0 < c_hi / c_lo < 2.05                                  # measured 2.009
+    assert 0.100e-9 < c_lo < 0.104e-9 and 0.192e-9 < c_hi < 0.197e-9   # measured 0.1022 / 0.1947 nF
+    assert 1.85 < c_hi / c_lo < 1.95                                 # measured 1.906
     d_mid = 0.5 * (d_lo + d_hi)
     rs_lo, rs_mid, rs_hi = (electrodes.series_resistance(d, 0.0, p["R_a"], p["R_e0"], k["w"],
                                                          p["beta_h"], p["beta_r"])
                             for d in (d_lo, d_mid, d_hi))
-    assert 1.15e6 < rs_lo < 1.23e6 and 2.25e6 < rs_hi < 2.33e6       # measured 1.19 / 2.29 MOhm
+    assert 1.22e6 < rs_lo < 1.27e6 and 1.44e6 < rs_hi < 1.49e6       # measured 1.24 / 1.46 MOhm
     c_mid = membrane.capacitance(d_mid, k["c0"], k["w"])
-    assert 0.118e-9 < c_mid < 0.124e-9                               # measured 0.1213 nF
-    assert 185e-6 < rs_mid * c_mid < 196e-6                          # "Rs C ~ 190 us": 190.6 us
-    assert 19e9 < k["tau_l"] / c_mid < 22e9                          # Rl of order GOhm: 20.4
-    # relative sensitivity (dC/dd)/C [1/m]: 97 /m at rest, 184 /m mid-range
-    assert 95 < membrane.capacitance_slope(d_lo, k["c0"], k["w"]) / c_lo < 100
-    assert 180 < membrane.capacitance_slope(d_mid, k["c0"], k["w"]) / c_mid < 190
+    assert 0.135e-9 < c_mid < 0.142e-9                               # measured 0.1386 nF
+    assert 178e-6 < rs_mid * c_mid < 192e-6                          # "Rs C ~ 190 us": 184.3 us
+    assert 16e9 < k["tau_l"] / c_mid < 20e9                          # Rl of order GOhm: 17.9
+    # relative sensitivity (dC/dd)/C [1/m]: 152 /m at rest, 195 /m mid-range
+    assert 148 < membrane.capacitance_slope(d_lo, k["c0"], k["w"]) / c_lo < 157
+    assert 190 < membrane.capacitance_slope(d_mid, k["c0"], k["w"]) / c_mid < 200
     e_hi = membrane.electric_field(2500.0, d_hi, p["t0"], k["w"])
-    assert 90e6 < e_hi < 0.93 * p["E_bd"]                            # measured 91.5 MV/m
+    assert 93e6 < e_hi < 0.96 * p["E_bd"]                            # measured 95.1 MV/m
     # first resonance: free ring-down from the rest position.  The undamped natural frequency
     # (the Maxwell branch adds a little stiffness), then the damping ratio of the defaults
     # from the logarithmic decrement of the first two peaks.
@@ -360,12 +361,12 @@ def test_default_operating_figures():
     d = ring(damping=0.0)
     up = np.nonzero((d[:-1] < 0) & (d[1:] >= 0))[0]
     f_res = 1.0 / (np.mean(np.diff(up)) * H)
-    assert 18.8 < f_res < 19.9                                       # measured 19.35 Hz
+    assert 24.4 < f_res < 25.6                                       # measured 25.0 Hz
     d = ring()
     peaks = [j for j in range(1, len(d) - 1) if d[j - 1] < d[j] >= d[j + 1] and d[j] > 0]
     delta = math.log(d[peaks[0]] / d[peaks[1]])
     zeta = delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
-    assert 0.44 < zeta < 0.50                                        # measured 0.471
+    assert 0.44 < zeta < 0.50                                        # measured 0.467
 
 
 def test_series_resistance_hysteretic_and_rising_with_mechanical_frequency():
@@ -384,8 +385,9 @@ def test_series_resistance_hysteretic_and_rising_with_mechanical_frequency():
         # C is a single-valued function of d (no hysteresis) while Rs is not
         c_fit = np.polyval(np.polyfit(d, out["C"][half:], 2), d)
         assert np.max(np.abs(c_fit - out["C"][half:])) < 1e-6 * np.max(out["C"])
-    assert means[0] < means[1] < means[2]                           # measured 1.556/1.614/1.665 MOhm
-    assert 1.05 < means[2] / means[0] < 1.09                        # measured 1.070
+    # Rs = Ra + 2 Re with Ra = 1 MOhm: only the electrode part (~20 % of Rs) moves
+    assert means[0] < means[1] < means[2]                           # measured 1.285/1.297/1.307 MOhm
+    assert 1.012 < means[2] / means[0] < 1.022                      # measured 1.0166
     # an open loop: its area is a sizeable part of the box span(Rs) x span(d) (measured ~12 %)
     assert all(lp > 0.05 * box for lp, box in zip(loops, boxes))  # measured 14.5/12.7/8.3 %
 
@@ -406,7 +408,7 @@ def test_breakdown_raises_before_changing_state():
             break
     else:
         pytest.fail("no breakdown at 5 kV")
-    assert 3000 < core.v_C < 4000                                    # E_bd 100 MV/m, t ~ 31 um
+    assert 2500 < core.v_C < 3125                                    # E_bd 100 MV/m, t = 31.2 um
     assert "electric field" in msg and "MV/m" in msg and f"t = {t + H:.9g} s" in msg
     assert core.get_state() == before
     core.step(t, H, 2000.0, 4e-3)                                    # the host may go on

@@ -53,33 +53,33 @@ def test_stock_simulate_ssp_gives_the_runners_numbers(built):
 
 def test_self_sensed_stroke_tracks_the_plant(built):
     """Up to the first maximum of the 0.5 Hz sine and back, with the default noise
-    (measured: RMS 0.97 %, peak 3.17 % of the 3.35 mm stroke)."""
+    (measured: RMS 0.51 %, peak 2.02 % of the 2.83 mm stroke)."""
     result = run_ssp(built["ssp"] / "Sine0p5Hz.ssp", stop_time=1.5)
     e = error_figures(result)
-    assert e.stroke > 3e-3
-    assert abs(e.mean) < 0.5 and e.rms < 1.3 and abs(e.peak) < 4.0, e
+    assert e.stroke > 2.5e-3
+    assert abs(e.mean) < 0.3 and e.rms < 0.8 and abs(e.peak) < 2.5, e
 
 
 def test_without_measurement_noise_the_error_is_calibration_and_delay_only(built):
     """Noise off: what is left is the cubic calibration's residual and the filter delay
-    (measured: RMS 0.67 %, peak 1.65 %, the largest at the rest position before the first rise)."""
+    (measured: RMS 0.24 %, peak 0.58 %)."""
     result = run_ssp(built["ssp"] / "Sine0p5Hz.ssp", stop_time=2.5,
                      parameters={"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0})
     e = error_figures(result)
-    assert e.rms < 0.8 and abs(e.peak) < 2.0, e
+    assert e.rms < 0.4 and abs(e.peak) < 1.0, e
 
 
 def test_plant_stroke_converges_with_the_communication_step(built):
     """Halving the step (25 us, estimator T_s along) with the membrane moving (5 Hz sine,
-    1.1 mm in 0.4 s).  Same-time difference: measured 6.4e-4 of the stroke, almost all of it
-    the 25 us of extra first-order-hold latency at 50 us; compared 25 us apart: 9e-5."""
+    1.0 mm in 0.4 s).  Same-time difference: measured 6.8e-4 of the stroke, almost all of it
+    the 25 us of extra first-order-hold latency at 50 us; compared 25 us apart: 7.8e-5."""
     path = built["ssp"] / "Sine0p5Hz.ssp"
     fast = {"amplifier.sine_freq": 5.0}
     a = run_ssp(path, stop_time=0.4, parameters=fast)
     b = run_ssp(path, stop_time=0.4, step_size=25e-6, parameters=dict(fast, **{"estimator.T_s": 25e-6}))
     da = a["plant.d"]
     stroke = np.ptp(da)
-    assert stroke > 1e-3
+    assert stroke > 0.9e-3
     assert np.max(np.abs(da - b["plant.d"][::2])) < 1e-3 * stroke
     assert np.max(np.abs(da[1:] - b["plant.d"][1::2][:da.size - 1])) < 2e-4 * stroke
 

@@ -37,15 +37,25 @@ equations is 2e-4 even for a lightly damped 1.1 mm, 20 Hz motion
 and only steps 2-3 run.
 
 Defaults (the paper's device, NOTES 2; measured in tests/test_plant.py): a 5 mm wide annulus
-(frames r 5 / 10 mm, electrodes 6-8.9 mm), so C(d) = C0 (1 + d^2 / (5 mm)^2).  At rest (0 V)
-d = 1.30 mm, C = 0.090 nF; at 2.5 kV d = 5.35 mm, C = 0.180 nF (C doubles over the 4.05 mm
-stroke; (dC/dd)/C is 0.10 /mm at rest, 0.18-0.20 /mm from mid-range up).  Mid-range C = 0.121 nF,
-Rs C = 191 us (Rs 1.19-2.29 MOhm), Rl ~ 20 GOhm.  The field at 2.5 kV is 91.5 MV/m
-(E_bd 100 MV/m): doubling C at 2.5 kV needs E >= 62.5 MV/m sqrt(2) lam(rest), so the margin
-cannot be much larger.  First resonance 19.4 Hz at rest, damping ratio 0.47.  Quasi-static
-sweep: jump up at 1.85 kV (1.99 -> 4.82 mm), jump down at 1.0 kV (3.77 -> 1.39 mm); the
-viscoelastic overstress (mu_v) holds the snap back: peak 17 mm/s in a 250 V/s ramp, 32 mm/s
-in a 0.5 Hz 0-2.4 kV sine.
+(frames r 5 / 10 mm, electrodes 6-8.9 mm), so C(d) = C0 (1 + d^2 / (5 mm)^2).  The bias springs
+pre-deflect the membrane to about half its width: at rest (0 V) d = 2.31 mm, C = 0.102 nF; at
+2.5 kV d = 5.73 mm, C = 0.195 nF (C x1.9 over the 3.42 mm stroke; (dC/dd)/C is 0.15 /mm at
+rest, 0.20 /mm from mid-range up).  Mid-range C = 0.139 nF, Rs C = 184 us, Rl ~ 18 GOhm.
+Rs = 1.24-1.46 MOhm is mostly the 1 MOhm series resistor Ra (the usual current limiter of a
+DEA high-voltage supply): the electrodes' part, 0.2-0.5 MOhm, carries the stretch, hysteresis
+and rate dependence.  The field at 2.5 kV is 95.1 MV/m (E_bd 100 MV/m).  First resonance
+25.0 Hz at rest, damping ratio 0.47.  Quasi-static sweep: jump up at 1.82 kV
+(2.98 -> 5.27 mm), jump down at 0.98 kV (4.42 -> 2.41 mm); the viscoelastic overstress (mu_v)
+holds the snap back: peak 13 mm/s in a 250 V/s ramp, 25 mm/s in a 0.5 Hz 0-2.4 kV sine.
+
+Why these figures (measured with the whole self-sensing chain, docs/ARCHITECTURE.md): the
+paper maps C_hat to d by a cubic.  d = w sqrt(C/C0 - 1) is a square root with a vertical
+tangent at the flat state, so a cubic fits it the worse the closer the stroke comes to d = 0:
+over 1.3-5.1 mm (the first design, rest 1.3 mm) its best residual is 1.7 % of the stroke,
+over 2.3-5.6 mm 0.6 %.  The stroke is capped at the top by breakdown.  The RLS noise of C_hat
+grows with Rs C (the regression (20) takes C from theta_1 + theta_2 = T_s / C, a small
+difference of two terms of size Rs), so Rs is kept nearly flat along the stroke around the
+paper's Rs C ~ 190 us instead of growing like the stretch squared from 1.2 to 2.3 MOhm.
 
 Energy book-keeping (outputs): energy_in = integral of v i; energy_dissipated in Rs and Rl;
 energy_converted = work of F_el on the mechanics; energy_stored = q^2 / 2C, so
@@ -94,20 +104,20 @@ PARAMETERS: tuple[Param, ...] = (
           0.0, 1e9),
     Param("tau_v", 0.2, "s", "relaxation time of the viscoelastic branch", 1e-4, 1e4),
     Param("mass", 4e-3, "kg", "moving mass (inner frame and spring ends)", 1e-6, 10.0),
-    Param("damping", 0.47, "N.s/m", "viscous damping of the stroke (air, membrane losses, guides; damping ratio ~0.5 at rest)", 0.0, 1e3),
-    Param("k_lbs", 23.2, "N/m", "rate of the linear bias spring (LBS)", 0.0, 1e6),
-    Param("x_lbs", 11.9e-3, "m", "stroke at which the LBS is unloaded (beyond the range: "
+    Param("damping", 0.61, "N.s/m", "viscous damping of the stroke (air, membrane losses, guides; damping ratio ~0.5 at rest)", 0.0, 1e3),
+    Param("k_lbs", 24.5, "N/m", "rate of the linear bias spring (LBS)", 0.0, 1e6),
+    Param("x_lbs", 14.48e-3, "m", "stroke at which the LBS is unloaded (beyond the range: "
           "pre-compressed, pushing the membrane out of plane)", -1.0, 1.0),
-    Param("k_nbs", 158.0, "N/m", "axial rate of each bar of the NBS (von Mises truss)",
+    Param("k_nbs", 132.6, "N/m", "axial rate of each bar of the NBS (von Mises truss)",
           0.0, 1e6),
-    Param("L_nbs", 6.05e-3, "m", "free length of each NBS bar", 1e-5, 1.0),
-    Param("a_nbs", 4.25e-3, "m", "axial span of each NBS bar when the truss is flat "
+    Param("L_nbs", 4.43e-3, "m", "free length of each NBS bar", 1e-5, 1.0),
+    Param("a_nbs", 2.807e-3, "m", "axial span of each NBS bar when the truss is flat "
           "(a_nbs < L_nbs: pre-compressed, negative rate)", 1e-5, 1.0),
-    Param("x_nbs", 3.15e-3, "m", "stroke at which the NBS truss is flat (its unstable point)",
+    Param("x_nbs", 3.804e-3, "m", "stroke at which the NBS truss is flat (its unstable point)",
           -1.0, 1.0),
-    Param("R_a", 100e3, "Ohm", "external series resistance Ra (cables, filter) of eq. (2)",
+    Param("R_a", 1.0e6, "Ohm", "external series resistance Ra of eq. (2): current-limiting / filter resistor and cables",
           0.0, 1e9),
-    Param("R_e0", 0.51e6, "Ohm", "resistance of one electrode of the flat membrane", 1.0, 1e10),
+    Param("R_e0", 0.1e6, "Ohm", "resistance of one electrode of the flat membrane", 1.0, 1e10),
     Param("beta_h", 0.4, "", "electrode resistance: linear coefficient of the viscoelastic "
           "overstress strain (hysteresis in d)", -1e3, 1e3),
     Param("beta_r", 0.6, "", "electrode resistance: quadratic coefficient of the overstress "
