@@ -113,3 +113,17 @@ def test_shipped_calibration_is_current():
     text = CALIBRATION.read_text()
     assert "Written by `deasense calibrate`" in text
     assert calibration_state() == "current", "run `make calibrate` and commit ssp/src/calibration.ssv"
+
+
+# Table IV on the full runs, the shipped calibration, the in-process cores (bit-identical to the
+# FMUs, test_fmu_run_equals_the_same_system_without_fmi).  Measured (default noise | noise off):
+# peaks 1.96 | 0.56, 2.32 | 0.64, 2.41 | 0.97, 2.47 | 0.98 %.  The 2.5 % is the bound
+# for the shipped seeds; other seeds move the noisy peaks (1.8-2.9 % over seeds 101-104,
+# docs/ARCHITECTURE.md), the noise-free ones not at all.
+@pytest.mark.parametrize("name", ["Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave"])
+def test_table_iv_of_the_full_validation_runs(built, name):
+    noisy = error_figures(run_system(built["ssp"] / f"{name}.ssp"))
+    assert abs(noisy.peak) < 2.5 and noisy.rms < 0.6 and abs(noisy.mean) < 0.3, noisy
+    quiet = error_figures(run_system(built["ssp"] / f"{name}.ssp",
+                                     parameters={"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0}))
+    assert abs(quiet.peak) < 1.2 and quiet.rms < 0.4, quiet
