@@ -306,3 +306,28 @@ def test_runtime_modules_import_without_numpy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env={"PYTHONPATH": str(src)})
     assert out.returncode == 0, out.stderr
+
+
+def test_capacitance_noise_grows_with_rs_c():
+    """Model (20) takes C from theta_1 + theta_2 = T_s / C, a small difference of two
+    parameters of size Rs: with the Table I estimator and the default measurement noise
+    (0.2 uA, 0.3 V white) the relative C_hat noise grows with Rs C.  This is why the plant's
+    Rs is mostly the series resistor (docs/ARCHITECTURE.md, "Self-sensing accuracy").
+    Measured: 0.18 % RMS at C 0.09 nF / Rs 1.19 MOhm (107 us), 0.44 % at 0.18 nF / 2.29 MOhm
+    (412 us).  Exact steady-state RC currents, so the spread is noise only."""
+    Ts, n = 50e-6, 40000
+    t = np.arange(n) * Ts
+    w = 2 * math.pi * 1000.0
+
+    def noise(c, rs):
+        v = 1500.0 + 100.0 * np.sin(w * t)
+        i = np.imag(100.0 * np.exp(1j * w * t) / (rs + 1 / (1j * w * c)))
+        rng = np.random.default_rng(0)
+        core = Core()
+        core.initialize(0.0)
+        out = core.process(v + 0.3 * rng.standard_normal(n), i + 0.2e-6 * rng.standard_normal(n),
+                           outputs=["C_hat"])
+        return float(np.std(np.asarray(out["C_hat"])[2000:]) / c)
+    low, high = noise(0.09e-9, 1.19e6), noise(0.18e-9, 2.29e6)
+    assert 0.0015 < low < 0.0021 and 0.0038 < high < 0.0050, (low, high)
+    assert high > 2.0 * low
