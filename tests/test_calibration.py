@@ -27,14 +27,21 @@ def test_fit_recovers_a_cubic_exactly():
     np.testing.assert_allclose(d2, d, rtol=0, atol=1e-13)
 
 
-def test_fit_of_the_parabolic_membrane_curve():
-    """C = C0 (1 + d^2/w^2) on a 1.5..5 mm stroke (away from the vertex, where d ~ sqrt), by the cubic."""
+@pytest.mark.parametrize("lo,hi,worst", [
+    (1.3e-3, 5.1e-3, (0.016, 0.018)),   # the first plant design (rest 1.3 mm): measured 1.72 %
+    (1.5e-3, 5.0e-3, (0.012, 0.014)),   # measured 1.27 %
+    (2.3e-3, 5.6e-3, (0.005, 0.007)),   # the shipped plant's stroke (rest 2.31 mm): measured 0.58 %
+])
+def test_fit_of_the_parabolic_membrane_curve(lo, hi, worst):
+    """C = C0 (1 + d^2/w^2), w = 5 mm, sampled uniformly in d and fitted by the cubic: d ~ sqrt(C/C0 - 1)
+    has a vertical tangent at the flat membrane, so the cubic's residual grows the closer the
+    stroke comes to d = 0.  This is why the plant's bias springs pre-deflect the membrane."""
     w, C0 = 5e-3, 1.2e-10
-    d = np.linspace(1.5e-3, 5e-3, 400)
+    d = np.linspace(lo, hi, 400)
     C = C0 * (1 + d ** 2 / w ** 2)
     fit = fit_calibration(C, d)
     dh = np.array([polynomial(c, fit["c_ref"], *(fit[f"calib_a{k}"] for k in range(4))) for c in C])
-    assert np.max(np.abs(dh - d)) / np.ptp(d) < 0.014       # measured 1.27 % of the stroke
+    assert worst[0] < np.max(np.abs(dh - d)) / np.ptp(d) < worst[1]
 
 
 def test_fit_errors():

@@ -397,7 +397,9 @@ def test_sensing_bench_power_matches_table_ii():
     under 300 V + a 100 V sensing sine.  The average electrical power (Table II, 1 Hz row) pins
     C and Rs C at the sensing frequency; NOTES 2 derived them from it, this closes the loop.
     Measured 0.15 / 0.51 / 0.94 / 1.36 / 1.73 mW against the paper's 0.19 / 0.69 / 1.42 / 1.43 /
-    1.91 mW; the ratio P(1 kHz) / P(200 Hz), which depends on Rs C only, 11.5 against 10.1."""
+    1.91 mW; the ratio P(1 kHz) / P(200 Hz), which depends on Rs C only, 11.5 against 10.1.
+    400 and 600 Hz are left out: the paper's 600 Hz (1.42 mW) equals its 800 Hz (1.43 mW), which
+    no series RC reproduces (its power rises strictly with the frequency)."""
     paper = {200: 0.19e-3, 800: 1.43e-3, 1000: 1.91e-3}
     power = {}
     n = int(round(1.0 / H))
