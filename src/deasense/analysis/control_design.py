@@ -1,26 +1,40 @@
-"""Tuning of the position loop (issue 17): the linearised loop, its margins and the delay of
-the self-sensed stroke.
+"""Tuning of the position loop (issue 17): the linearised loop, its margins, the delay of
+the self-sensed stroke and the estimator's feedthrough of the command at f_e / 2.
 
 Small-signal loop at a stroke ``d`` (force domain, the controller's square law makes the
 actuator a unit gain from force command to electrostatic force at the operating point):
 
     plant      G(s) = 1 / (m s^2 + c s + k(d) + k_ve(d) s tau_v / (1 + s tau_v))
                k(d): static stiffness of the relaxed membrane, springs and electrostatic
-               force at v_eq(d) (negative on the NBS branch, -31 N/m at 3.6 mm);
-               k_ve(d) = 2 B d^2 / w^2, B = 2 V mu_v / w^2: the viscoelastic branch, stiff
-               at the loop's frequencies (tau_v = 0.2 s) and relaxed in steady state;
+               force at v_eq(d) (negative on the NBS branch, -32 N/m at 3.8 mm);
+               k_ve(d) = 2 B d^2 / w^2, B = 2 V mu_v / w^2: the viscoelastic branch of the
+               plant's defaults (issue 12's silicone: mu_v 10 kPa, tau_v 50 ms), stiff at the
+               loop's frequencies and relaxed in steady state;
     actuator   amplifier pole (1.2 kHz) and the RC pole Rs C(d) of the DEA (v -> v_C);
-    delays     actuation 2.5 steps (controller -> amplifier -> plant, first-order hold),
-               the controller's own step, and in the self-sensing loop the measured delay
-               of d_hat behind d (:func:`measured_sensing_delay`, 0.8 ms: comb filter,
-               RLS memory, the two connections of the measurement chain);
+    delays     actuation 3.5 steps (controller -> amplifier -> plant, the hold), and in the
+               self-sensing loop the measured delay of d_hat behind d
+               (:func:`measured_sensing_delay`, 0.85 ms with the connection to the controller:
+               comb filter, RLS memory, the connections of the measurement chain);
     controller the discrete PID of :mod:`deasense.core.controller.pid` at z = exp(s h).
 
-    python -m deasense.analysis.control_design       # margins of the default tuning
+The self-sensing loop has a second, electrical path that this model does not carry: the
+command itself moves the estimate.  A command component at f_a beside the 1 kHz injection
+shows in ``d_hat`` at f_e - f_a (the RLS's model error mixes the two; the comb (29) passes
+every frequency but the multiples of f_e), so at f_a = f_e / 2 = 500 Hz the product falls on
+the command's own frequency and closes a loop v -> d_hat -> v that never goes through the
+mechanics.  :func:`measured_feedthrough` measures its gain |d_hat / v| at 500 Hz (about
+160 nm/V along the stroke, conjugate-linear: the phase follows the injection's, so a limit
+cycle picks whichever phase closes it), :func:`feedthrough_margin` the margin
+1 / (|C(f_e/2)| |dv/du| |d_hat/v|) the controller leaves it.  Below 1 the loop limit-cycles
+at 500 Hz (the former gains: 0.38 at 2.6 mm, 101 V on the command, the rate limit acting 96 %
+of the time); the shipped gains keep it above 1.2 at every stroke.
+
+    python -m deasense.analysis.control_design       # margins of the shipped tuning
 """
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -33,6 +47,20 @@ H = 50e-6
 AMPLIFIER_BANDWIDTH = 1200.0    # Hz, the amplifier's default pole
 ACTUATION_DELAY = 3.5 * H       # controller step + amplifier + plant connection + half a hold
 STROKES = (2.6e-3, 3.2e-3, 3.8e-3, 4.4e-3, 5.0e-3)
+FEEDTHROUGH_FREQ = 500.0        # Hz, half the 1 kHz sensing frequency
+REPO = Path(__file__).resolve().parents[3]
+#: the controller's core defaults before issue 12's membrane retuning (they limit-cycle at
+#: 500 Hz in the self-sensing loop, see the module docstring)
+FORMER_GAINS = {"Kp": 120.0, "T_i": 0.05, "Kd": 0.6, "T_f": 2e-3}
+
+
+def shipped_gains() -> dict:
+    """The controller parameters bound by ssp/src/experiments/ClosedLoop.ssv (the gains of both
+    closed-loop systems), as core parameter names."""
+    from ..cosim.ssp import read_ssv
+    values = read_ssv(REPO / "ssp" / "src" / "experiments" / "ClosedLoop.ssv")
+    return {k.split(".", 1)[1]: v for k, v in values.items()
+            if k.startswith("controller.") and k.split(".", 1)[1] in ("Kp", "T_i", "Kd", "T_f")}
 
 
 def linearised_plant(d: float) -> dict:
@@ -65,6 +93,49 @@ def loop_gain(f, d: float, delay: float, params: dict | None = None):
                    + lp["k_ve"] * s * lp["tau_v"] / (1.0 + s * lp["tau_v"]))
     act = 1.0 / ((1.0 + s / (2 * np.pi * AMPLIFIER_BANDWIDTH)) * (1.0 + s * lp["tau_e"]))
     return ctrl * plant * act * np.exp(-s * (ACTUATION_DELAY + delay))
+
+
+def controller_gain(f, params: dict | None = None):
+    """C(j 2 pi f) [N/m] of the discrete PID (force per metre of measured stroke)."""
+    cp = resolve(PositionControllerCore.PARAMETERS, params or {})
+    zi = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * H)
+    ki_h = H * cp["Kp"] / cp["T_i"] if cp["T_i"] > 0 else 0.0
+    return (cp["Kp"] + ki_h * zi / (1.0 - zi)
+            + cp["Kd"] * (1.0 - zi) / (cp["T_f"] + H - cp["T_f"] * zi))
+
+
+def command_per_force(d: float) -> float:
+    """dv/du [V/N] of the controller's square law v^2 = v_ff^2 + u / b at the reference d."""
+    from ..core.controller import feedforward
+    return 1.0 / (2.0 * feedforward.actuator_gain(d) * feedforward.equilibrium_voltage(d))
+
+
+def measured_feedthrough(d: float, freq: float = FEEDTHROUGH_FREQ, ssp_path=None) -> float:
+    """|d_hat / v_ref| [m/V] at ``freq``: how much the command moves the self-sensed stroke by
+    the electrical path alone.  Measured on the in-process cores in the sensor loop (closed on
+    plant.d, so the estimator only observes), noise off, holding ``d`` with a 10 um sine
+    reference at ``freq`` on top; at 500 Hz the membrane moves < 0.5 nm/V, so the line in
+    d_hat is the feedthrough."""
+    from ..cosim.system import run_system
+    path = ssp_path or REPO / "ssp" / "ClosedLoopSensor.ssp"
+    r = run_system(path, stop_time=0.5, parameters={
+        "amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0, "controller.ref_mode": 3,
+        "controller.d_start": d, "controller.d_end": d + 10e-6, "controller.t_start": 0.3,
+        "controller.sine_freq": freq})
+    m = r.time > 0.3
+    t = r.time[m]
+
+    def line(x):
+        x = np.asarray(x)[m]
+        return np.sum((x - x.mean()) * np.exp(-2j * np.pi * freq * t))
+    return float(abs(line(r["estimator.d_hat"]) / line(r["controller.v_ref"])))
+
+
+def feedthrough_margin(d: float, feedthrough: float, params: dict | None = None,
+                       freq: float = FEEDTHROUGH_FREQ) -> float:
+    """1 / |C(j 2 pi freq) dv/du d_hat/v|: the gain margin of the electrical loop
+    command -> estimate -> command (below 1: a limit cycle at ``freq``)."""
+    return 1.0 / (abs(controller_gain(freq, params)) * command_per_force(d) * feedthrough)
 
 
 def margins(d: float, delay: float, params: dict | None = None) -> dict:
@@ -119,23 +190,38 @@ def measured_sensing_delay(freq: float = 20.0, ssp_path=None) -> tuple[float, fl
     return float(-np.angle(g) / (2 * np.pi * freq)) + H, float(abs(g))
 
 
-def report(delay: float | None = None) -> str:
-    """Text report of the loop design: crossover, phase and gain margins of the self-sensing
-    and the sensor loop at the controller's default gains; ``delay`` [s] defaults to the
-    measured d_hat - d delay."""
+def report(delay: float | None = None, params: dict | None = None,
+           feedthrough: dict | None = None) -> str:
+    """Text report of the loop design at the shipped gains (``params``, default
+    :func:`shipped_gains`): crossover, phase and gain margins of the self-sensing and the sensor
+    loop, and the feedthrough margin at 500 Hz beside the former gains'.  ``delay`` [s]
+    defaults to the measured d_hat - d delay, ``feedthrough`` ({d: m/V}) to the measured one
+    at 2.6, 3.8 and 5.0 mm."""
     if delay is None:
         delay, _ = measured_sensing_delay()
-    cp = resolve(PositionControllerCore.PARAMETERS, {})
-    lines = [f"default tuning: Kp {cp['Kp']:g} N/m, T_i {cp['T_i']:g} s, Kd {cp['Kd']:g} N.s/m, "
+    params = shipped_gains() if params is None else params
+    if feedthrough is None:
+        feedthrough = {d: measured_feedthrough(d) for d in (2.6e-3, 3.8e-3, 5.0e-3)}
+    cp = resolve(PositionControllerCore.PARAMETERS, params)
+    lines = [f"tuning: Kp {cp['Kp']:g} N/m, T_i {cp['T_i']:g} s, Kd {cp['Kd']:g} N.s/m, "
              f"T_f {cp['T_f'] * 1e3:g} ms; self-sensing delay {delay * 1e3:.2f} ms",
              "| d [mm] | k [N/m] | k_ve [N/m] | loop | f_c [Hz] | PM [deg] | GM [dB] | zeta |",
              "|---|---|---|---|---|---|---|---|"]
     for d in STROKES:
         lp = linearised_plant(d)
         for name, dl in (("self-sensing", delay), ("sensor", H)):
-            mg = margins(d, dl)
+            mg = margins(d, dl, params)
             lines.append(f"| {d * 1e3:.1f} | {lp['k']:.1f} | {lp['k_ve']:.1f} | {name} | "
                          f"{mg['fc']:.1f} | {mg['pm']:.1f} | {mg['gm']:.1f} | {mg['zeta']:.2f} |")
+    lines += ["", f"feedthrough of the command into d_hat at {FEEDTHROUGH_FREQ:g} Hz "
+              f"(|C| {abs(controller_gain(FEEDTHROUGH_FREQ, params)):.0f} N/m, former gains "
+              f"{abs(controller_gain(FEEDTHROUGH_FREQ, FORMER_GAINS)):.0f} N/m)",
+              "| d [mm] | d_hat/v [nm/V] | dv/du [V/N] | margin | former gains' margin |",
+              "|---|---|---|---|---|"]
+    for d, g in sorted(feedthrough.items()):
+        lines.append(f"| {d * 1e3:.1f} | {g * 1e9:.0f} | {command_per_force(d):.0f} | "
+                     f"{feedthrough_margin(d, g, params):.2f} | "
+                     f"{feedthrough_margin(d, g, FORMER_GAINS):.2f} |")
     return "\n".join(lines)
 
 
