@@ -51,7 +51,8 @@ def test_margin_model_predicts_the_simulated_stability_limit(built):
     hold = {"controller.ref_mode": 0, "controller.d_start": 3.8e-3}
     for g, stable in ((1.0, True), (4.0, False)):
         r = run_system(built["ssp"] / "ClosedLoop.ssp", stop_time=0.6, parameters=dict(
-            hold, **{"controller.Kp": 120.0 * g, "controller.Kd": 0.6 * g}))
+            hold, **{"controller.Kp": 120.0 * g, "controller.Kd": 0.6 * g,
+                     "controller.T_i": 0.05, "controller.T_f": 2e-3}))   # the core's defaults
         m = r.time > 0.4
         spread, sat = np.std(r["plant.d"][m]), np.mean(r["controller.saturated"][m])
         if stable:
@@ -59,3 +60,46 @@ def test_margin_model_predicts_the_simulated_stability_limit(built):
         else:
             assert spread > 50e-6 and sat > 0.3, (spread, sat)
     assert cd.damping_of_phase_margin(49.35) == pytest.approx(0.47, abs=0.005)
+
+
+def test_shipped_gains_margins_and_fairness():
+    """The closed-loop SSPs bind one set of gains for both loops (ssp/src/experiments/
+    ClosedLoop*.ssv).  On the linear model the self-sensing loop keeps at least 30 deg of phase
+    margin and 11 dB of gain margin at every stroke, crossover 19-29 Hz (measured 30.5-52.3 deg,
+    11.6-12.2 dB, 19.9-28.3 Hz); the least margin is on the NBS branch."""
+    from deasense.cosim.ssp import read_ssv
+    root = cd.REPO / "ssp" / "src" / "experiments"
+    own = {k: v for k, v in read_ssv(root / "ClosedLoop.ssv").items() if k.startswith("controller.")}
+    ref = {k: v for k, v in read_ssv(root / "ClosedLoopSensor.ssv").items() if k.startswith("controller.")}
+    assert own == ref
+    g = cd.shipped_gains()
+    assert set(g) == {"Kp", "T_i", "Kd", "T_f"}
+    for d in cd.STROKES:
+        m = cd.margins(d, 0.85e-3, g)
+        assert m["pm"] >= 30.0 and m["gm"] >= 11.0 and 18.0 <= m["fc"] <= 30.0, (d, m)
+
+
+def test_feedthrough_margin_predicts_the_500_hz_limit_cycle(built):
+    """The command moves d_hat by the electrical path at f_e / 2 = 500 Hz (measured 170 nm/V at
+    2.6 mm, where dv/du is largest).  The former gains leave that loop a margin of 0.38 and the
+    self-sensing loop holding 2.6 mm without noise limit-cycles there (measured: 101 V on the
+    command at 500 Hz, rate limited 96 % of the time); the shipped gains leave 1.19 and the
+    command's 500 Hz line stays below 1 V (measured 0.7 V)."""
+    from deasense.cosim.system import run_system
+    g = cd.measured_feedthrough(2.6e-3, ssp_path=built["ssp"] / "ClosedLoopSensor.ssp")
+    assert 100e-9 < g < 250e-9, g
+    assert cd.feedthrough_margin(2.6e-3, g, cd.shipped_gains()) > 1.1
+    assert cd.feedthrough_margin(2.6e-3, g, cd.FORMER_GAINS) < 0.5
+    hold = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0, "controller.ref_mode": 0,
+            "controller.d_start": 2.6e-3}
+    for gains, cycles in (({}, False), (cd.FORMER_GAINS, True)):
+        r = run_system(built["ssp"] / "ClosedLoop.ssp", stop_time=0.6, parameters=dict(
+            hold, **{f"controller.{k}": v for k, v in gains.items()}))
+        m = r.time > 0.4
+        t, v = r.time[m], np.asarray(r["controller.v_ref"])[m]
+        line = 2 * abs(np.sum((v - v.mean()) * np.exp(-2j * np.pi * 500.0 * t))) / v.size
+        rate = np.mean(r["controller.rate_limited"][m])
+        if cycles:
+            assert line > 30.0 and rate > 0.5, (line, rate)
+        else:
+            assert line < 2.0 and rate < 0.05, (line, rate)
