@@ -84,7 +84,7 @@ def test_feedthrough_margin_predicts_the_500_hz_limit_cycle(built):
     2.6 mm, where dv/du is largest).  The former gains leave that loop a margin of 0.38 and the
     self-sensing loop holding 2.6 mm without noise limit-cycles there (measured: 101 V on the
     command at 500 Hz, rate limited 96 % of the time); the shipped gains leave 1.19 and the
-    command's 500 Hz line stays below 1 V (measured 0.7 V)."""
+    command's 500 Hz line stays below 2 V (measured 0.26 V)."""
     from deasense.cosim.system import run_system
     g = cd.measured_feedthrough(2.6e-3, ssp_path=built["ssp"] / "ClosedLoopSensor.ssp")
     assert 100e-9 < g < 250e-9, g
