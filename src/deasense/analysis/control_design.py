@@ -27,7 +27,8 @@ mechanics.  :func:`measured_feedthrough` measures its gain |d_hat / v| at 500 Hz
 cycle picks whichever phase closes it), :func:`feedthrough_margin` the margin
 1 / (|C(f_e/2)| |dv/du| |d_hat/v|) the controller leaves it.  Below 1 the loop limit-cycles
 at 500 Hz (the former gains: 0.38 at 2.6 mm, 101 V on the command, the rate limit acting 96 %
-of the time); the shipped gains keep it above 1.2 at every stroke.
+of the time); the shipped gains leave 1.19 at 2.6 mm, the worst stroke (1.62 at 3.8 mm,
+2.33 at 5.0 mm).
 
     python -m deasense.analysis.control_design       # margins of the shipped tuning
 """
@@ -49,8 +50,8 @@ ACTUATION_DELAY = 3.5 * H       # controller step + amplifier + plant connection
 STROKES = (2.6e-3, 3.2e-3, 3.8e-3, 4.4e-3, 5.0e-3)
 FEEDTHROUGH_FREQ = 500.0        # Hz, half the 1 kHz sensing frequency
 REPO = Path(__file__).resolve().parents[3]
-#: the controller's core defaults before issue 12's membrane retuning (they limit-cycle at
-#: 500 Hz in the self-sensing loop, see the module docstring)
+#: the controller core's defaults, tuned for the membrane before issue 12 (they limit-cycle at
+#: 500 Hz in the self-sensing loop, see the module docstring; the SSPs bind shipped_gains())
 FORMER_GAINS = {"Kp": 120.0, "T_i": 0.05, "Kd": 0.6, "T_f": 2e-3}
 
 
