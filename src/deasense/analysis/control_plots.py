@@ -20,7 +20,7 @@ def _plt():
 def plot_closed_loop(result, path, title="", t_from=TRACKING_FROM):
     """Four panels over time: strokes with the NBS's bistable band shaded; command and
     amplifier output; tracking error of the true stroke and the error the controller saw;
-    the self-sensing error d_hat - d."""
+    the self-sensing error d_hat - d (both error axes scaled to the errors after ``t_from``)."""
     from ..core.controller import static_map as sm
     plt = _plt()
     t = result.time
@@ -54,9 +54,17 @@ def plot_closed_loop(result, path, title="", t_from=TRACKING_FROM):
         ax[3].plot(t, (result["estimator.d_hat"] - d) * 1e6, color="tab:purple", lw=0.4)
     ax[3].set_ylabel("d_hat - d [um]")
     ax[3].set_xlabel("time [s]")
-    lim = np.ptp(ref) * 1e6
+    # the error axes fit the errors after t_from (the estimator's convergence and the
+    # engagement before it would flatten them), within 2-25 % of the reference span
+    span = np.ptp(ref) * 1e6
+    late = t >= t[0] + t_from
+    errors = [np.abs(ref - d)]
+    if "estimator.d_hat" in result:
+        errors.append(np.abs(result["estimator.d_hat"] - d))
+    lim = 1.2 * max(float(np.max(e[late])) for e in errors) * 1e6 if late.any() else 0.25 * span
+    lim = min(max(lim, 0.02 * span), 0.25 * span)
     for a in ax[2:]:
-        a.set_ylim(-0.25 * lim, 0.25 * lim)
+        a.set_ylim(-lim, lim)
     if result.time[-1] - result.time[0] > t_from:
         ax[2].set_title(str(tracking_figures(result, t_from)).split(";")[0] +
                         f" (from {t_from:g} s)", fontsize=8)
