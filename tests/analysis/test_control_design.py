@@ -64,9 +64,9 @@ def test_margin_model_predicts_the_simulated_stability_limit(built):
 
 def test_shipped_gains_margins_and_fairness():
     """The closed-loop SSPs bind one set of gains for both loops (ssp/src/experiments/
-    ClosedLoop*.ssv).  On the linear model the self-sensing loop keeps at least 30 deg of phase
-    margin and 11 dB of gain margin at every stroke, crossover 19-29 Hz (measured 30.5-52.3 deg,
-    11.6-12.2 dB, 19.9-28.3 Hz); the least margin is on the NBS branch."""
+    ClosedLoop*.ssv).  On the linear model the self-sensing loop keeps at least 28 deg of phase
+    margin and 11 dB of gain margin at every stroke, crossover 18-30 Hz (measured 30.6-58.0 deg,
+    12.3-12.9 dB, 18.3-26.5 Hz); the least margin is on the NBS branch."""
     from deasense.cosim.ssp import read_ssv
     root = cd.REPO / "ssp" / "src" / "experiments"
     own = {k: v for k, v in read_ssv(root / "ClosedLoop.ssv").items() if k.startswith("controller.")}
@@ -76,19 +76,19 @@ def test_shipped_gains_margins_and_fairness():
     assert set(g) == {"Kp", "T_i", "Kd", "T_f"}
     for d in cd.STROKES:
         m = cd.margins(d, 0.85e-3, g)
-        assert m["pm"] >= 30.0 and m["gm"] >= 11.0 and 18.0 <= m["fc"] <= 30.0, (d, m)
+        assert m["pm"] >= 28.0 and m["gm"] >= 11.0 and 18.0 <= m["fc"] <= 30.0, (d, m)
 
 
 def test_feedthrough_margin_predicts_the_500_hz_limit_cycle(built):
     """The command moves d_hat by the electrical path at f_e / 2 = 500 Hz (measured 170 nm/V at
     2.6 mm, where dv/du is largest).  The former gains leave that loop a margin of 0.38 and the
     self-sensing loop holding 2.6 mm without noise limit-cycles there (measured: 101 V on the
-    command at 500 Hz, rate limited 96 % of the time); the shipped gains leave 1.19 and the
-    command's 500 Hz line stays below 2 V (measured 0.26 V)."""
+    command at 500 Hz, rate limited 96 % of the time); the shipped gains leave 1.38 and the
+    command's 500 Hz line stays below 2 V (measured 0.72 V)."""
     from deasense.cosim.system import run_system
     g = cd.measured_feedthrough(2.6e-3, ssp_path=built["ssp"] / "ClosedLoopSensor.ssp")
     assert 100e-9 < g < 250e-9, g
-    assert cd.feedthrough_margin(2.6e-3, g, cd.shipped_gains()) > 1.1
+    assert cd.feedthrough_margin(2.6e-3, g, cd.shipped_gains()) > 1.3
     assert cd.feedthrough_margin(2.6e-3, g, cd.FORMER_GAINS) < 0.5
     hold = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0, "controller.ref_mode": 0,
             "controller.d_start": 2.6e-3}

@@ -4,11 +4,11 @@
 Shortened runs on the in-process cores (bit-identical to the FMUs, checked below): the
 shipped staircase 2.6 -> 5.0 mm (levels 3.2, 3.8, 4.4 inside the NBS's bistable band, where
 the open loop jumps) up to the first step back down (2.6 s), and a 0.5 Hz sine over the same
-band.  Both systems bind the same gains (ssp/src/experiments/ClosedLoop*.ssv: Kp 100 N/m,
-T_i 40 ms, Kd 0.25 N.s/m, T_f 8 ms).  Measured (docs/CONTROL.md): staircase RMS 23.7 um /
-23.9 um (0.99 % / 1.00 % of the 2.4 mm span, ratio 0.99), sine 8.2 um / 4.0 um (ratio 2.07: on
-the slow sine the sensor loop is nearly exact and the self-sensing loop sits at its sensing
-error's slow part).
+band.  Both systems bind the same gains (ssp/src/experiments/ClosedLoop*.ssv: Kp 90 N/m,
+T_i 40 ms, Kd 0.25 N.s/m, T_f 10 ms, gamma 1).  Measured (docs/CONTROL.md): staircase RMS
+20.8 um / 20.7 um (0.86 % of the 2.4 mm span, ratio 1.00), sine 8.1 um / 3.6 um (ratio 2.29:
+on the slow sine the sensor loop is nearly exact and the self-sensing loop sits at its sensing
+error's slow part, the calibration residual).
 """
 from __future__ import annotations
 
@@ -87,8 +87,8 @@ def test_self_sensing_loop_tracks_across_the_bistable_band(built, reference, sto
     """RMS of d_ref - d after 0.5 s at most 5 % of the span (>= 2 mm, across the band), and at
     most 1.5x the sensor loop's plus 1.5x the loop's own sensing error (d_hat - d), which the
     self-sensing loop cannot see; the amplifier never clamps or over-ranges a measurement.
-    (Measured: staircase 23.7 / 23.9 um, sine 8.2 / 4.0 um, the loop's sensing error 14.7 um
-    in both; with the former gains 64.4 / 28.7 um on the staircase, sensing error 28.6 um.)"""
+    (Measured: staircase 20.8 / 20.7 um, sine 8.1 / 3.6 um, the loop's sensing error 14.3 /
+    14.5 um; with the former gains 64.4 / 28.7 um on the staircase, sensing error 28.6 um.)"""
     own = run(built, "ClosedLoop", stop, **reference)
     ref = run(built, "ClosedLoopSensor", stop, **reference)
     a, b = tracking_figures(own), tracking_figures(ref)
@@ -104,9 +104,10 @@ def test_self_sensing_loop_tracks_across_the_bistable_band(built, reference, sto
 
 def test_issue_17_target_self_sensing_within_1p5x_of_the_sensor_loop(built):
     """The issue's own criterion, as written: on the staircase across the bistable band the
-    self-sensing loop's RMS is at most 1.5x the sensor loop's (measured 23.7 / 23.9 um, ratio
-    0.99; the former gains: 64.4 / 28.7 um, ratio 2.2, their 500 Hz limit cycle through the
-    estimator), and the sensor loop is no worse than with the former gains (28.7 um)."""
+    self-sensing loop's RMS is at most 1.5x the sensor loop's (measured 20.8 / 20.7 um, ratio
+    1.00, 0.99-1.04 over noise seeds 1-4 and 104; the former gains: 64.4 / 28.7 um, ratio 2.2,
+    their 500 Hz limit cycle through the estimator), and the sensor loop is no worse than with
+    the former gains (28.7 um)."""
     a = tracking_figures(run(built, "ClosedLoop", 2.6))
     b = tracking_figures(run(built, "ClosedLoopSensor", 2.6))
     assert a.rms <= 1.5 * b.rms, (a, b)
@@ -116,8 +117,8 @@ def test_issue_17_target_self_sensing_within_1p5x_of_the_sensor_loop(built):
 
 def test_loop_holds_positions_where_the_open_loop_jumps(built):
     """In the last 0.2 s of the holds at 3.2, 3.8 and 4.4 mm the true stroke sits within 40 um
-    (1.7 % of the span) of the reference (measured: 5.5, 6.9, 9.4 um; spread 4.5-5.7 um RMS with
-    the noise, 0.3 um without).  The voltage that holds
+    (1.7 % of the span) of the reference (measured: 5.6, 6.6, 9.1 um; spread 4.3-5.3 um RMS with
+    the noise, 0.2-0.4 um without).  The voltage that holds
     3.8 mm lies between the fold voltages, where the open loop has two stable equilibria, on
     the lower and the upper branch, and 3.8 mm is more than 0.5 mm from either: left alone
     at that voltage the plant would settle on one of them."""
@@ -140,8 +141,8 @@ def test_loop_holds_positions_where_the_open_loop_jumps(built):
 def test_no_sustained_oscillation(built):
     """Without measurement noise every hold settles: the stroke's spread in the hold's last
     0.2 s is below a third of the spread 0.1-0.2 s after the move (or below 2 um) and no spectral line above
-    10 Hz exceeds 5 um (measured: 0.19-0.65 um); with the noise, whatever the loop passes on
-    stays below 15 um (measured: 3.1-5.3 um; 4.1-11.4 um with the former gains, whose 500 Hz
+    10 Hz exceeds 5 um (measured: 0.16-0.66 um); with the noise, whatever the loop passes on
+    stays below 15 um (measured: 3.1-5.1 um; 4.1-11.4 um with the former gains, whose 500 Hz
     limit cycle through the estimator kept the command rate limited)."""
     quiet = run(built, "ClosedLoop", 2.6, **QUIET)
     noisy = run(built, "ClosedLoop", 2.6)
@@ -155,7 +156,7 @@ def test_no_sustained_oscillation(built):
         early = window(quiet, start + 0.1, start + 0.2)
         late = window(quiet, start + 0.3, start + 0.5)
         # (or within 2 um: at the 5 mm hold the loop has nearly settled 0.1 s after the move,
-        # measured early spread 2.6 um, late 1.1 um)
+        # measured early spread 1.6 um, late 1.1 um)
         assert np.std(quiet["plant.d"][late]) < max(np.std(quiet["plant.d"][early]) / 3.0, 2e-6), start
 
 

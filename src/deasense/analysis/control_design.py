@@ -27,8 +27,8 @@ mechanics.  :func:`measured_feedthrough` measures its gain |d_hat / v| at 500 Hz
 cycle picks whichever phase closes it), :func:`feedthrough_margin` the margin
 1 / (|C(f_e/2)| |dv/du| |d_hat/v|) the controller leaves it.  Below 1 the loop limit-cycles
 at 500 Hz (the former gains: 0.38 at 2.6 mm, 101 V on the command, the rate limit acting 96 %
-of the time); the shipped gains leave 1.19 at 2.6 mm, the worst stroke (1.62 at 3.8 mm,
-2.33 at 5.0 mm).
+of the time); the shipped gains leave 1.38 at 2.6 mm, the worst stroke (1.84 at 3.8 mm,
+2.64 at 5.0 mm).
 
     python -m deasense.analysis.control_design       # margins of the shipped tuning
 """
