@@ -17,10 +17,15 @@ Signal path at ``step(t, h, d_meas)``, computing the outputs at ``t + h``:
    with the operating voltage (the force per volt grows like v: 10x from 180 V to 1.8 kV);
 4. limits: ``v`` clipped to ``[v_min, v_max]`` (defaults leave room for the sensing injection:
    the amplifier's command is v_ref + 130 V peak, which must stay within 0 .. 2.5 kV, so the
-   amplifier itself never clamps), then rate limited to ``rate_limit`` (default 10 V/us, below
-   the amplifier's 35 V/us slew rate less the injection's 0.8 V/us, and the rate at which the
-   2 mA current limit would charge the 0.2 nF DEA); the force actually applied goes back to
-   the integrator (anti-windup).
+   amplifier itself never clamps), then rate limited to ``rate_limit`` (default 0.25 V/us, far
+   below the amplifier's 35 V/us slew rate: C dv/dt must stay within the +-200 uA range of the
+   self-sensing current measurement beside the injection's own current, docs/CONTROL.md); the
+   force actually applied goes back to the integrator (anti-windup).
+
+The core's default gains (Kp 120 N/m, T_i 50 ms, Kd 0.6 N.s/m, T_f 2 ms) predate issue 12's
+membrane; the closed-loop SSPs bind the retuned ones (Kp 90 N/m, T_i 40 ms, Kd 0.25 N.s/m,
+T_f 10 ms, gamma 1), whose gain at 500 Hz leaves the estimator's feedthrough of the command
+a margin (docs/CONTROL.md, :mod:`deasense.analysis.control_design`).
 
 Before ``t_engage`` the feedback is off: ``v_ref`` follows the feedforward alone (the RLS
 estimate converges from its initial guess in the first ~20-50 ms, Sec. III) and ``d_meas``
