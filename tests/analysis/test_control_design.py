@@ -103,3 +103,31 @@ def test_feedthrough_margin_predicts_the_500_hz_limit_cycle(built):
             assert line > 30.0 and rate > 0.5, (line, rate)
         else:
             assert line < 2.0 and rate < 0.05, (line, rate)
+
+
+def test_virtual_sensor_with_the_ssps_own_connection_is_the_sensor_loop(built):
+    from deasense.cosim.system import run_system
+    t, ref, d = cd.virtual_sensor_run(delay_steps=1, stop_time=0.2,
+                                      ssp_path=built["ssp"] / "ClosedLoopSensor.ssp")
+    r = run_system(built["ssp"] / "ClosedLoopSensor.ssp", stop_time=0.2)
+    np.testing.assert_array_equal(t, r.time)
+    np.testing.assert_array_equal(d, r["plant.d"])
+    np.testing.assert_array_equal(ref, r["controller.d_ref"])
+
+
+def test_decomposition_of_the_former_gap(built):
+    """1.2 s of the staircase (the moves to 3.2 and 3.8 mm).  Former gains (measured, um):
+    sensor 37.0, self-sensing 95.5 quiet; the delay alone 34.3 and the estimator's own error
+    fed in from outside 34.2 (quiet) / 37.5 (noisy) cost nothing, while in the loop the
+    sensing error grows from 7.0 to 33.5 um (quiet): the loop acting on the estimate.  Shipped
+    gains: self-sensing 24.2 / sensor 27.3, the in-loop sensing error 7.1 um as when only
+    observing (7.4 um)."""
+    former = cd.decompose({**{f"controller.{k}": v for k, v in cd.FORMER_GAINS.items()},
+                           "controller.gamma": 0.0}, stop_time=1.2, ssp_dir=built["ssp"])
+    assert former["self_sensing_quiet"] > 2.0 * former["sensor_quiet"], former
+    for key in ("delay", "exogenous", "delay_quiet", "exogenous_quiet"):
+        assert former[key] < 1.15 * former["sensor"], (key, former)
+    assert former["sensing_in_loop_quiet"] > 3.0 * former["sensing_observing_quiet"], former
+    shipped = cd.decompose(stop_time=1.2, ssp_dir=built["ssp"])
+    assert shipped["self_sensing"] < 1.2 * shipped["sensor"], shipped
+    assert shipped["sensing_in_loop_quiet"] < 1.2 * shipped["sensing_observing_quiet"], shipped

@@ -31,6 +31,9 @@ of the time); the shipped gains leave 1.38 at 2.6 mm, the worst stroke (1.84 at 
 2.64 at 5.0 mm).
 
     python -m deasense.analysis.control_design       # margins of the shipped tuning
+    python -m deasense.analysis.control_design --decompose [--former]
+                                        # the self-sensing loop's error beside the loops that
+                                        # isolate delay, sensing error and noise (decompose)
 """
 from __future__ import annotations
 
@@ -191,6 +194,86 @@ def measured_sensing_delay(freq: float = 20.0, ssp_path=None) -> tuple[float, fl
     return float(-np.angle(g) / (2 * np.pi * freq)) + H, float(abs(g))
 
 
+def virtual_sensor_run(parameters: dict | None = None, delay_steps: int = 1, sensing_error=None,
+                       stop_time: float = 2.6, ssp_path=None):
+    """The sensor loop (ssp/ClosedLoopSensor.ssp, in-process cores) with a virtual sensor in
+    place of the connection plant.d -> controller.d_meas: the controller receives
+    ``d(t - delay_steps h) + sensing_error[k]``.  ``delay_steps`` = 1 is the SSP's own
+    connection (the sensor loop exactly); ``sensing_error`` (one value per communication
+    point) injects an exogenous sensing error, e.g. ``d_hat - d`` recorded in a run where the
+    estimator only observed, so the estimator's delay and noise act without the loop acting
+    back on the estimator.  Returns ``(time, d_ref, d)`` as arrays."""
+    import os
+
+    from ..cosim import ssp as sspfile
+    from ..cosim.recording import experiment_of, merge_parameters
+    from ..cosim.system import core_classes
+    path = ssp_path or REPO / "ssp" / "ClosedLoopSensor.ssp"
+    structure = sspfile.read_ssp(os.fspath(path))
+    t0, h, n = experiment_of(structure, None, stop_time, None)
+    values = merge_parameters(structure, None, parameters or {})
+    classes = core_classes()
+    cores = {}
+    for name, comp in structure.components.items():
+        core = classes[os.path.splitext(os.path.basename(comp.source))[0]](**values[name])
+        core.initialize(t0)
+        cores[name] = core
+    inputs = {name: {s.name: s.start for s in c.INPUTS} for name, c in cores.items()}
+    links = [(inputs[b], bc, cores[a], ac) for a, ac, b, bc in structure.connections
+             if (b, bc) != ("controller", "d_meas")]
+    for ins, bc, core, ac in links:
+        ins[bc] = getattr(core, ac)
+    plant, ctrl = cores["plant"], cores["controller"]
+    history = [plant.d] * max(int(delay_steps), 1)
+    inputs["controller"]["d_meas"] = plant.d
+    order = [(cores[name].step, inputs[name]) for name in cores]
+    out = np.empty((n + 1, 2))
+    out[0] = ctrl.d_ref, plant.d
+    for k in range(n):
+        t = t0 + k * h
+        for step, ins in order:
+            step(t, h, *ins.values())
+        for ins, bc, core, ac in links:
+            ins[bc] = getattr(core, ac)
+        history.append(plant.d)
+        del history[0]
+        e = 0.0 if sensing_error is None else float(sensing_error[k + 1])
+        inputs["controller"]["d_meas"] = history[0] + e
+        out[k + 1] = ctrl.d_ref, plant.d
+    return t0 + h * np.arange(n + 1), out[:, 0], out[:, 1]
+
+
+def decompose(parameters: dict | None = None, stop_time: float = 2.6, ssp_dir=None) -> dict:
+    """The self-sensing loop's tracking error (RMS of d_ref - d after 0.5 s [m]) beside the
+    loops that isolate each cause: ``sensor`` (the sensor loop), ``delay`` (the sensor loop
+    on d 0.8 ms late: 16 steps), ``exogenous`` (the sensor loop on d plus the d_hat - d the
+    estimator makes while only observing the sensor loop: its delay, noise and calibration
+    residual, with no action of the loop back on the estimate), ``self_sensing`` (the real
+    loop), each with the noise and without (``_quiet``); and the sensing errors
+    ``sensing_observing`` / ``sensing_in_loop`` (RMS of d_hat - d) of the sensor and the
+    self-sensing loop.  ``parameters``: ``component.variable`` overrides of both systems."""
+    from ..cosim.system import run_system
+    from .tracking import TRACKING_FROM, tracking_figures
+    ssp_dir = ssp_dir or REPO / "ssp"
+    out = {}
+    for suffix, extra in (("", {}), ("_quiet", {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0})):
+        p = dict(parameters or {}, **extra)
+        sensor = run_system(ssp_dir / "ClosedLoopSensor.ssp", stop_time=stop_time, parameters=p)
+        own = run_system(ssp_dir / "ClosedLoop.ssp", stop_time=stop_time, parameters=p)
+        fs, fo = tracking_figures(sensor), tracking_figures(own)
+        out["sensor" + suffix], out["self_sensing" + suffix] = fs.rms, fo.rms
+        out["sensing_observing" + suffix], out["sensing_in_loop" + suffix] = \
+            fs.sensing_rms, fo.sensing_rms
+        error = np.asarray(sensor["estimator.d_hat"]) - np.asarray(sensor["plant.d"])
+        for key, kwargs in (("delay", {"delay_steps": 16}),
+                            ("exogenous", {"sensing_error": error})):
+            t, ref, d = virtual_sensor_run(p, stop_time=stop_time,
+                                           ssp_path=ssp_dir / "ClosedLoopSensor.ssp", **kwargs)
+            m = t >= t[0] + TRACKING_FROM
+            out[key + suffix] = float(np.sqrt(np.mean((ref - d)[m] ** 2)))
+    return out
+
+
 def report(delay: float | None = None, params: dict | None = None,
            feedthrough: dict | None = None) -> str:
     """Text report of the loop design at the shipped gains (``params``, default
@@ -227,4 +310,13 @@ def report(delay: float | None = None, params: dict | None = None,
 
 
 if __name__ == "__main__":
-    print(report())
+    import sys
+    if "--decompose" in sys.argv:
+        # python -m deasense.analysis.control_design --decompose [--former]
+        gains = FORMER_GAINS if "--former" in sys.argv else shipped_gains()
+        result = decompose({f"controller.{k}": v for k, v in gains.items()}
+                           | ({"controller.gamma": 0.0} if "--former" in sys.argv else {}))
+        for key, value in result.items():
+            print(f"{key:24s} {value * 1e6:6.1f} um")
+    else:
+        print(report())
