@@ -18,41 +18,55 @@ def test_self_sensed_stroke_lags_about_one_millisecond(built):
 
 
 def test_default_gains_stiffen_the_nbs_branch():
-    """Kp exceeds the largest negative static stiffness on the NBS branch, so the loop has a
-    positive stiffness everywhere even after the viscoelastic branch has relaxed."""
+    """Kp exceeds the largest negative static stiffness on the NBS branch (measured -32.4 N/m
+    against Kp 90 N/m), so the loop has a positive stiffness everywhere even after the
+    viscoelastic branch has relaxed."""
     from deasense.core.controller import PositionControllerCore
     kp = {p.name: p.default for p in PositionControllerCore.PARAMETERS}["Kp"]
     ks = [cd.linearised_plant(d)["k"] for d in np.linspace(3.0e-3, 4.4e-3, 15)]
     assert min(ks) < -25.0                   # the branch is unstable in open loop
-    assert kp + min(ks) > 2.5 * abs(min(ks))
+    assert kp + min(ks) > 1.5 * abs(min(ks))
+
+
+def test_core_defaults_are_the_shipped_tuning():
+    """The controller FMU's own defaults are the gains both closed-loop SSPs bind (a user who
+    drops the FMU in elsewhere gets the tuned loop, not the former limit-cycling one)."""
+    from deasense.core.controller import PositionControllerCore
+    from deasense.cosim.ssp import read_ssv
+    defaults = {p.name: p.default for p in PositionControllerCore.PARAMETERS}
+    bound = read_ssv(cd.REPO / "ssp" / "src" / "experiments" / "ClosedLoop.ssv")
+    for name in ("Kp", "T_i", "Kd", "T_f", "gamma"):
+        assert defaults[name] == pytest.approx(bound[f"controller.{name}"], rel=1e-12), name
 
 
 @pytest.mark.parametrize("d", cd.STROKES)
 def test_default_tuning_margins(d):
-    """Self-sensing loop (0.85 ms): phase margin >= 50 deg (zeta >= 0.47), gain margin >= 10 dB,
-    crossover 25-45 Hz, around the plant's 25 Hz resonance (measured: 54-59 deg, 11-12 dB,
-    30-41 Hz); the sensor loop has more phase margin at the same crossover."""
+    """Self-sensing loop (0.85 ms) at the default gains: phase margin >= 28 deg, gain margin
+    >= 11 dB, crossover 18-30 Hz around the plant's 25 Hz resonance (measured 30.5-57.9 deg,
+    12.2-12.8 dB, 18.3-26.5 Hz; the least margin on the NBS branch); the sensor loop has more
+    phase margin at the same crossover (measured +5.3 to +7.6 deg)."""
     own = cd.margins(d, 0.85e-3)
     ref = cd.margins(d, cd.H)
-    assert own["pm"] >= 50.0 and own["zeta"] >= 0.47, own
-    assert own["gm"] >= 10.0, own
-    assert 25.0 <= own["fc"] <= 45.0, own
+    assert own["pm"] >= 28.0, own
+    assert own["gm"] >= 11.0, own
+    assert 18.0 <= own["fc"] <= 30.0, own
     assert ref["pm"] > own["pm"] + 5.0 and ref["fc"] == pytest.approx(own["fc"], rel=0.01)
 
 
 def test_margin_model_predicts_the_simulated_stability_limit(built):
-    """The linear model gives the default gains 12 dB of gain margin at 3.8 mm (x4.0).  The
-    simulated self-sensing loop holding 3.8 mm agrees: at the default gains it never
+    """The linear model gives the former gains 12 dB of gain margin at 3.8 mm (x4.0).  The
+    simulated self-sensing loop holding 3.8 mm agrees: at the former gains it never
     saturates and the stroke spreads 13 um; at four times the gains (model: no margin left)
     it is in a limit cycle that saturates the command half of the time (measured 48 %, 91 um)."""
     from deasense.cosim.system import run_system
-    assert 20 * np.log10(4.0) == pytest.approx(cd.margins(3.8e-3, 0.85e-3)["gm"], abs=0.5)
-    assert cd.margins(3.8e-3, 0.85e-3, {"Kp": 480.0, "Kd": 2.4})["pm"] < 1.0
+    assert 20 * np.log10(4.0) == pytest.approx(cd.margins(3.8e-3, 0.85e-3, cd.FORMER_GAINS)["gm"], abs=0.5)
+    assert cd.margins(3.8e-3, 0.85e-3, dict(cd.FORMER_GAINS, Kp=480.0, Kd=2.4))["pm"] < 1.0
     hold = {"controller.ref_mode": 0, "controller.d_start": 3.8e-3}
     for g, stable in ((1.0, True), (4.0, False)):
         r = run_system(built["ssp"] / "ClosedLoop.ssp", stop_time=0.6, parameters=dict(
             hold, **{"controller.Kp": 120.0 * g, "controller.Kd": 0.6 * g,
-                     "controller.T_i": 0.05, "controller.T_f": 2e-3}))   # the core's defaults
+                     "controller.T_i": 0.05, "controller.T_f": 2e-3,
+                     "controller.gamma": 0.0}))   # the former gains
         m = r.time > 0.4
         spread, sat = np.std(r["plant.d"][m]), np.mean(r["controller.saturated"][m])
         if stable:

@@ -53,8 +53,8 @@ ACTUATION_DELAY = 3.5 * H       # controller step + amplifier + plant connection
 STROKES = (2.6e-3, 3.2e-3, 3.8e-3, 4.4e-3, 5.0e-3)
 FEEDTHROUGH_FREQ = 500.0        # Hz, half the 1 kHz sensing frequency
 REPO = Path(__file__).resolve().parents[3]
-#: the controller core's defaults, tuned for the membrane before issue 12 (they limit-cycle at
-#: 500 Hz in the self-sensing loop, see the module docstring; the SSPs bind shipped_gains())
+#: the former gains, tuned for the membrane before issue 12 (they limit-cycle at 500 Hz in the
+#: self-sensing loop, see the module docstring); the core's defaults and the SSPs are shipped_gains()
 FORMER_GAINS = {"Kp": 120.0, "T_i": 0.05, "Kd": 0.6, "T_f": 2e-3}
 
 

@@ -22,10 +22,11 @@ Signal path at ``step(t, h, d_meas)``, computing the outputs at ``t + h``:
    self-sensing current measurement beside the injection's own current, docs/CONTROL.md); the
    force actually applied goes back to the integrator (anti-windup).
 
-The core's default gains (Kp 120 N/m, T_i 50 ms, Kd 0.6 N.s/m, T_f 2 ms) predate issue 12's
-membrane; the closed-loop SSPs bind the retuned ones (Kp 90 N/m, T_i 40 ms, Kd 0.25 N.s/m,
-T_f 10 ms, gamma 1), whose gain at 500 Hz leaves the estimator's feedthrough of the command
-a margin (docs/CONTROL.md, :mod:`deasense.analysis.control_design`).
+The default gains (Kp 90 N/m, T_i 40 ms, Kd 0.25 N.s/m, T_f 10 ms, gamma 1), also bound by
+both closed-loop SSPs, are tuned for issue 12's membrane and so that their gain at 500 Hz
+leaves the estimator's feedthrough of the command a margin; the former, stiffer ones (Kp 120,
+T_i 50 ms, Kd 0.6, T_f 2 ms) limit-cycled there (docs/CONTROL.md,
+:mod:`deasense.analysis.control_design`).
 
 Before ``t_engage`` the feedback is off: ``v_ref`` follows the feedforward alone (the RLS
 estimate converges from its initial guess in the first ~20-50 ms, Sec. III) and ``d_meas``
@@ -77,12 +78,12 @@ PARAMETERS = (
     # --- feedforward and feedback
     Param("feedforward", 1, "", "feedforward of the static voltage-stroke map of the plant's "
           "defaults", 0, 2, integer=True, choices=feedforward.MODES),
-    Param("Kp", 120.0, "N/m", "proportional gain: stiffness added by the loop", 0.0, 1e6),
-    Param("T_i", 0.05, "s", "integral time (0: no integral action)", 0.0, 1e4),
-    Param("Kd", 0.6, "N.s/m", "derivative gain: damping added by the loop", 0.0, 1e4),
-    Param("T_f", 2e-3, "s", "time constant of the derivative's low-pass filter", 0.0, 1.0),
+    Param("Kp", 90.0, "N/m", "proportional gain: stiffness added by the loop", 0.0, 1e6),
+    Param("T_i", 0.04, "s", "integral time (0: no integral action)", 0.0, 1e4),
+    Param("Kd", 0.25, "N.s/m", "derivative gain: damping added by the loop", 0.0, 1e4),
+    Param("T_f", 10e-3, "s", "time constant of the derivative's low-pass filter", 0.0, 1.0),
     Param("beta", 1.0, "", "setpoint weight of the proportional term (1: on the error)", 0.0, 1.0),
-    Param("gamma", 0.0, "", "setpoint weight of the derivative term (0: on the measurement "
+    Param("gamma", 1.0, "", "setpoint weight of the derivative term (0: on the measurement "
           "only; 1: on the error, feeding the reference's speed forward)", 0.0, 1.0),
     Param("anti_windup", 1, "", "anti-windup of the integrator", 0, 2, integer=True,
           choices=ANTI_WINDUP),
