@@ -1,0 +1,744 @@
+r"""Error budget of the paper configuration and a Cramer-Rao bound for C_hat (issue 16).
+
+What this module measures (``python -m deasense.analysis.error_budget``; docs/ERROR_BUDGET.md
+gives the numbers and the reading):
+
+1. **The budget per validation run and source**, by switching the sources on and off in the
+   whole chain (cores master, bit-identical to the FMUs; shipped defaults, shipped calibration,
+   shipped seeds): (a) no measurement noise, (b) current noise only, (c) voltage noise only,
+   (d) both (the shipped Table IV); (e) the calibration cubic applied to the plant's TRUE
+   capacitance (times the forward-Euler factor beta of model 2, see below): zero delay, zero
+   noise; (f) the pure delay of the chain, d(t - tau) - d(t), with tau measured on the
+   noise-free run; the remainder (a) - (e) - (f) (the dynamic part: motional current, RLS
+   transients).  The measurement noise does not act back on the plant (the amplifier limits
+   on the true load current), so all runs share one stroke trajectory and (b), (c), (d) share
+   the noise realisations of each channel (one generator per channel).
+2. **The delay of each stage**, from the noise-free runs: the lag of C_raw (prefilter + RLS)
+   and of C_hat (plus the comb) behind beta C of the plant, at the snap-throughs, and the two
+   samples of transport of the Jacobi connections.
+3. **The Cramer-Rao bound** for C from N samples of the sampled sensing sine with white
+   Gaussian noise on BOTH channels (errors in variables), C and R_s of the RC series (20)
+   constant over the window, the sensing frequency known, the voltage phasor (amplitude and
+   phase) and the offsets unknown (nuisance parameters):
+
+   .. math::
+
+       \frac{\sigma_{\hat C}}{C} \ge \sqrt{\frac{2}{N}}\,
+       \sqrt{\frac{\sigma_v^2}{|V|^2} + \frac{\sigma_i^2}{|I|^2}}\;\sqrt{1 + (\omega R_s C)^2},
+       \qquad |I| = \frac{|V|\,\omega C}{\sqrt{1 + (\omega R_s C)^2}}
+
+   for N samples spanning whole sensing periods (:func:`crb_closed_form`; the derivation is
+   in docs/ERROR_BUDGET.md; :func:`crb_numeric` inverts the Fisher matrix of the sampled
+   model, also with trend nuisances and for a known voltage waveform).  Through the cone's
+   map d = w sqrt(C/C0 - 1): dd = (w^2 + d^2) / (2 d) dC/C.
+4. **The paper estimator's efficiency**: the C_hat noise of the Table I estimator at a fixed
+   stroke (constant-voltage runs; noise = noisy minus noise-free run, so the creep of the
+   membrane does not count) against the bound for the window of the same delay.
+5. **The delay/noise trade-off** of the class "causal estimate from a window of T": the
+   efficient estimator of that class (:func:`sliding_phasor_capacitance`, the least-squares
+   phasors of both channels over the last N samples, with offsets and trends, and the exact
+   cone map: an oracle calibration) on the runs' own measured samples, for N = 1 .. 10
+   sensing periods, beside a model from the bound (delay of a boxcar + CRB noise).
+
+Numbers: model 2's C_hat is beta C with beta = (w_e T_s / 2) / tan(w_e T_s / 2) = 0.99176 at
+1 kHz / 20 kHz on continuous data (docs/ARCHITECTURE.md); the calibration absorbs it, so
+the calibration residual is the cubic at beta C.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+import numpy as np
+
+from .accuracy import SETTLE_TIME, Errors, self_sensing_error
+from ..core.estimator.calibration import polynomial
+from ..cosim.experiments import EXPERIMENTS, VALIDATION
+
+#: Signals every budget run records (every step).
+RECORD = ("plant.d", "plant.C", "plant.Rs", "plant.velocity", "plant.v_dea", "plant.i",
+          "amplifier.v_meas", "amplifier.i_meas", "estimator.C_hat", "estimator.C_raw",
+          "estimator.d_hat")
+
+#: Noise switches of the budget runs: name -> amplifier overrides.
+NOISE_CASES = {
+    "none": {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0},
+    "current": {"amplifier.v_noise": 0.0},
+    "voltage": {"amplifier.i_noise": 0.0},
+    "both": {},
+}
+
+#: Samples of transport from the plant to the estimator's output: the amplifier measures the
+#: plant's output at t and publishes it at t + h, the estimator's output after that sample
+#: is at t + 2h (docs/ARCHITECTURE.md, timing).
+TRANSPORT = 2
+
+#: |velocity| [m/s] above which a sample counts as part of a snap-through (the stroke
+#: crosses the NBS at 0.02-0.09 m/s; the slow parts of the runs stay below 0.01 m/s).
+SNAP_VELOCITY = 0.02
+
+#: Windows of the trade-off, in sensing periods.
+TRADEOFF_PERIODS = (1, 2, 3, 4, 5, 6, 8, 10)
+
+#: The cone's width [m] (plant r_out - r_in, defaults): C(d) = C0 (1 + d^2 / w^2).
+CONE_WIDTH = 5e-3
+
+#: Constant actuation levels [V] of the fixed-stroke runs (bottom, middle, top of the stroke).
+FIXED_LEVELS = (300.0, 1300.0, 2300.0)
+
+
+# ============================================================================ the bound
+def effective_noise(rms, lo, hi, bits):
+    """RMS of white noise plus the uniform quantization error of a ``bits`` ADC on [lo, hi]."""
+    q = (hi - lo) / 2.0 ** bits if bits else 0.0
+    return math.sqrt(rms * rms + q * q / 12.0)
+
+
+def current_amplitude(C, Rs, f_e, amplitude):
+    """|I| [A] of the RC series driven by a sine of ``amplitude`` [V] at ``f_e`` [Hz]."""
+    wrc = 2.0 * np.pi * f_e * Rs * C
+    return amplitude * 2.0 * np.pi * f_e * C / np.sqrt(1.0 + wrc * wrc)
+
+
+def crb_closed_form(C, Rs, f_e, amplitude, v_noise, i_noise, n):
+    """Cramer-Rao bound of the relative std of C and of R_s from ``n`` samples over whole
+    sensing periods: ``(sigma_C / C, sigma_Rs / Rs)``.
+
+    Model: v_k = V0 + Re(V e^{j w t_k}) + n_v,k, i_k = I0 + Re(Y V e^{j w t_k}) + n_i,k with
+    Y = j w C / (1 + j w R_s C), white Gaussian n_v (RMS ``v_noise``) and n_i (``i_noise``),
+    independent; unknown V (amplitude ``amplitude`` [V], any phase), V0, I0, C, R_s.  The
+    phasors' least-squares estimates are sufficient and efficient (variance 2 sigma^2 / n per
+    component); (V, I) -> (V, Y) is one to one, so the bound is the delta method of
+    Y = I / V exactly: the relative error of Y is circular with variance
+    s^2 = 2/n (sigma_v^2/|V|^2 + sigma_i^2/|I|^2) per component, and with Z = 1/Y =
+    R_s - j/(w C): var(dC/C) = (1 + (w R_s C)^2) s^2, var(dR_s) = |Z|^2 s^2.
+    Works elementwise on arrays.
+    """
+    C, Rs = np.asarray(C, dtype=float), np.asarray(Rs, dtype=float)
+    w = 2.0 * np.pi * f_e
+    wrc = w * Rs * C
+    i_amp = current_amplitude(C, Rs, f_e, amplitude)
+    s = np.sqrt(2.0 / n * ((v_noise / amplitude) ** 2 + (i_noise / i_amp) ** 2))
+    rel_c = s * np.sqrt(1.0 + wrc * wrc)
+    z = np.sqrt(Rs * Rs + 1.0 / (w * C) ** 2)
+    return rel_c, z * s / Rs
+
+
+def _rc_means(theta, t, f_e, trend):
+    """Noise-free v, i of the sampled model for parameters theta = (C, Rs, a, b, offsets...)."""
+    C, Rs, a, b = theta[:4]
+    w = 2.0 * np.pi * f_e
+    y = 1j * w * C / (1.0 + 1j * w * Rs * C)
+    ph = (a - 1j * b) * np.exp(1j * w * t)
+    v = ph.real
+    i = (y * ph).real
+    rest = theta[4:]
+    k = trend + 1
+    for p in range(k):
+        v = v + rest[p] * t ** p
+        i = i + rest[k + p] * t ** p
+    return v, i
+
+
+def crb_numeric(C, Rs, f_e, T_s, amplitude, v_noise, i_noise, n, trend=0, known_voltage=False,
+                phase=0.3):
+    """Cramer-Rao bound ``(sigma_C / C, sigma_Rs / Rs)`` by inverting the Fisher matrix of the
+    sampled model (the closed form's model, numerically): ``n`` samples at ``T_s``, nuisance
+    offsets of both channels with polynomial trends up to ``trend`` (0: offsets only), and
+    with ``known_voltage`` the voltage waveform's amplitude, phase and offsets known (then
+    the voltage channel carries no information and only the current's noise counts).
+
+    J = G_v^T G_v / sigma_v^2 + G_i^T G_i / sigma_i^2 (G: derivatives of the channels' means
+    by the parameters, central differences of relative step 1e-6); bound = inv(J).
+    """
+    t = (np.arange(n) - 0.5 * (n - 1)) * T_s
+    a, b = amplitude * math.cos(phase), amplitude * math.sin(phase)
+    theta = np.array([C, Rs, a, b] + [0.0] * (2 * (trend + 1)), dtype=float)
+    # scale of each parameter for the difference step (offsets in V and A, trends per s^p)
+    span = 0.5 * n * T_s
+    scale = np.array([C, Rs, amplitude, amplitude]
+                     + [amplitude / span ** p for p in range(trend + 1)]
+                     + [1e-6 / span ** p for p in range(trend + 1)])
+    cols_v, cols_i = [], []
+    for k in range(theta.size):
+        dk = 1e-6 * scale[k]
+        up, dn = theta.copy(), theta.copy()
+        up[k] += dk
+        dn[k] -= dk
+        vu, iu = _rc_means(up, t, f_e, trend)
+        vd, id_ = _rc_means(dn, t, f_e, trend)
+        cols_v.append((vu - vd) / (2 * dk) * scale[k])
+        cols_i.append((iu - id_) / (2 * dk) * scale[k])
+    gv = np.array(cols_v).T
+    gi = np.array(cols_i).T
+    if known_voltage:
+        # the voltage parameters (a, b and the voltage offsets/trends) are known: drop them
+        keep = [0, 1] + [4 + trend + 1 + p for p in range(trend + 1)]
+        gi = gi[:, keep]
+        fisher = gi.T @ gi / i_noise ** 2
+    else:
+        fisher = gv.T @ gv / v_noise ** 2 + gi.T @ gi / i_noise ** 2
+    cov = np.linalg.inv(fisher)
+    return float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1]))
+
+
+def synthetic_rc(C, Rs, f_e, T_s, amplitude, n, v_noise=0.0, i_noise=0.0, bias=300.0, phase=0.3,
+                 rng=None, start=0):
+    """Samples (v, i) of an RC series at constant C, R_s in the steady state of
+    v = bias + amplitude cos(w t + phase), with white Gaussian noise on both channels
+    (``rng`` a numpy Generator, one draw per channel and sample); sample k at (start + k) T_s."""
+    w = 2.0 * np.pi * f_e
+    t = (start + np.arange(n)) * T_s
+    y = 1j * w * C / (1.0 + 1j * w * Rs * C)
+    ph = amplitude * np.exp(1j * (w * t + phase))
+    v = bias + ph.real
+    i = (y * ph).real
+    if rng is not None:
+        v = v + v_noise * rng.standard_normal(n)
+        i = i + i_noise * rng.standard_normal(n)
+    return v, i
+
+
+def phasor_weights(n, f_e, T_s, trend=0):
+    """Least-squares weights (w_cos, w_sin) of the sensing line over a window of ``n``
+    samples, with nuisance offset and polynomial trend up to ``trend``: the line's phasor of
+    samples x_0 .. x_{n-1} is sum_k (w_cos[k] - j w_sin[k]) x_k, referred to the window's
+    start (the same reference for both channels, so it cancels in I / V)."""
+    k = np.arange(n)
+    w = 2.0 * np.pi * f_e * T_s
+    tc = (k - 0.5 * (n - 1)) / max(n - 1, 1)
+    cols = [np.cos(w * k), np.sin(w * k)] + [tc ** p for p in range(trend + 1)]
+    pinv = np.linalg.pinv(np.array(cols).T)
+    return pinv[0], pinv[1]
+
+
+def capacitance_of_phasors(pv, pi, f_e):
+    """C and R_s of the RC series from the voltage and current phasors (Z = V / I)."""
+    z = pv / pi
+    return -1.0 / (2.0 * np.pi * f_e * z.imag), z.real
+
+
+def window_estimate(v, i, f_e, T_s, trend=0):
+    """The efficient (ML) estimate of C, R_s from one window of samples: least-squares phasors
+    of both channels (with offsets and trends up to ``trend``), then Z = V / I."""
+    wc, ws = phasor_weights(len(v), f_e, T_s, trend)
+    pv = wc @ v - 1j * (ws @ v)
+    pi = wc @ i - 1j * (ws @ i)
+    return capacitance_of_phasors(pv, pi, f_e)
+
+
+def sliding_phasor_capacitance(v, i, n, f_e, T_s, trend=1):
+    """Causal C estimate from the last ``n`` samples at every sample (the window estimate of
+    :func:`window_estimate` slid along the record): element k uses samples k-n+1 .. k; the
+    first n-1 elements are NaN.  Returns (C, R_s)."""
+    wc, ws = phasor_weights(n, f_e, T_s, trend)
+    kern = (wc - 1j * ws)[::-1]
+    pv = np.convolve(np.asarray(v, dtype=float), kern, mode="valid")
+    pi = np.convolve(np.asarray(i, dtype=float), kern, mode="valid")
+    C, R = capacitance_of_phasors(pv, pi, f_e)
+    pad = np.full(n - 1, np.nan)
+    return np.concatenate([pad, C]), np.concatenate([pad, R])
+
+
+def stroke_sensitivity(d, w=CONE_WIDTH):
+    """dd / (dC/C) [m] of the cone C = C0 (1 + d^2/w^2): (w^2 + d^2) / (2 d)."""
+    d = np.asarray(d, dtype=float)
+    return (w * w + d * d) / (2.0 * d)
+
+
+def cone_stroke(C, C0, w=CONE_WIDTH):
+    """The physical map d = w sqrt(C/C0 - 1) (NaN where C < C0)."""
+    x = np.asarray(C, dtype=float) / C0 - 1.0
+    with np.errstate(invalid="ignore"):
+        return w * np.sqrt(np.where(x >= 0.0, x, np.nan))
+
+
+def model2_factor(f_e, T_s):
+    """beta = (w T_s / 2) / tan(w T_s / 2): model 2's C_hat / C on continuous data."""
+    x = math.pi * f_e * T_s
+    return x / math.tan(x)
+
+
+# ============================================================================ runs
+def _paths(ssp_dir, name):
+    return os.path.join(ssp_dir, f"{name}.ssp")
+
+
+def run_case(name, noise="both", ssp_dir="ssp", stop_time=None, extra=None):
+    """One budget run on the cores master: the experiment's .ssp with the noise switches of
+    ``noise`` (a key of :data:`NOISE_CASES`), everything else as shipped."""
+    from ..cosim.system import run_system
+    par = dict(NOISE_CASES[noise])
+    if extra:
+        par.update(extra)
+    stop = EXPERIMENTS[name].stop_time if stop_time is None else stop_time
+    return run_system(_paths(ssp_dir, name), stop_time=stop, parameters=par, record=list(RECORD))
+
+
+def figures(err_pct, keep=None) -> tuple:
+    """(mean, RMS, peak (signed), index of the peak) of an error in % over ``keep``."""
+    e = err_pct if keep is None else np.where(keep, err_pct, 0.0)
+    m = err_pct if keep is None else err_pct[keep]
+    k = int(np.nanargmax(np.abs(e)))
+    return float(np.nanmean(m)), float(np.sqrt(np.nanmean(m * m))), float(e[k]), k
+
+
+def lag_behind(est, ref, rate, mask):
+    """Least-squares lag [samples] of ``est`` behind ``ref`` where ``mask``:
+    est(t) ~ ref(t) - lag * rate(t) with ``rate`` the per-sample slope of ref."""
+    r = rate[mask]
+    return float(np.sum((ref[mask] - est[mask]) * r) / np.sum(r * r))
+
+
+def shift(x, lag):
+    """x(t - lag) for a lag in samples (linear interpolation; the first samples hold x[0])."""
+    k = np.arange(x.size, dtype=float) - lag
+    return np.interp(k, np.arange(x.size, dtype=float), x)
+
+
+class RunBudget:
+    """The budget of one validation run: figures per source (Errors-like tuples in %), where
+    the peaks are, the delays, and the recorded signals needed by the trade-off."""
+
+    def __init__(self, name, results):
+        self.name = name
+        r = results["both"]
+        self.t = np.asarray(r.time)
+        self.d = np.asarray(r["plant.d"])
+        self.C = np.asarray(r["plant.C"])
+        self.Rs = np.asarray(r["plant.Rs"])
+        self.vel = np.asarray(r["plant.velocity"])
+        self.h = float(r.meta["step_size"])
+        est = r.meta["parameters"]["estimator"]
+        amp = r.meta["parameters"]["amplifier"]
+        self.f_e = float(est.get("f_e", 1000.0))
+        self.amplitude = float(amp.get("sense_amplitude", 100.0))
+        self.calib = tuple(float(est[k]) for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2",
+                                                   "calib_a3"))
+        self.seed = int(amp.get("seed", 1))
+        for other in results.values():
+            if not np.array_equal(np.asarray(other["plant.d"]), self.d):
+                raise AssertionError("the measurement noise acted back on the plant")
+        _, self.stroke, self.keep = self_sensing_error(self.t, self.d, self.d, SETTLE_TIME)
+        self.results = results
+        S = self.stroke
+        pct = lambda x: 100.0 * x / S  # noqa: E731
+        dh = {k: np.asarray(v["estimator.d_hat"]) for k, v in results.items()}
+        self.d_hat = dh
+        self.err = {f"{k}": pct(dh[k] - self.d) for k in dh}
+        self.noise_err = {k: pct(dh[k] - dh["none"]) for k in ("current", "voltage", "both")}
+        beta = model2_factor(self.f_e, self.h)
+        self.beta = beta
+        cal = self.calib
+        self.d_cal = _poly_array(beta * self.C, cal)
+        self.err["calibration"] = pct(self.d_cal - self.d)
+        # delays, on the noise-free run, at the snap-throughs
+        rn = results["none"]
+        snap = self.keep & (np.abs(self.vel) > SNAP_VELOCITY)
+        self.snap = snap
+        ref = beta * self.C
+        rate = np.gradient(ref)
+        self.lag_raw = lag_behind(np.asarray(rn["estimator.C_raw"]), ref, rate, snap)
+        self.lag_hat = lag_behind(np.asarray(rn["estimator.C_hat"]), ref, rate, snap)
+        self.err["delay"] = pct(shift(self.d, self.lag_hat) - self.d)
+        self.err["remainder"] = self.err["none"] - self.err["calibration"] - self.err["delay"]
+        # noise-only references for the trade-off and the bound
+        self.v_meas = {k: np.asarray(v["amplifier.v_meas"]) for k, v in results.items()}
+        self.i_meas = {k: np.asarray(v["amplifier.i_meas"]) for k, v in results.items()}
+
+    def table(self):
+        """{source: (mean, rms, peak, t_peak, |velocity| at the peak)}."""
+        out = {}
+        rows = [("noise-free (a)", self.err["none"]), ("current noise only (b)", self.err["current"]),
+                ("voltage noise only (c)", self.err["voltage"]), ("both (d) = Table IV", self.err["both"]),
+                ("  noise part of (b): (b) - (a)", self.noise_err["current"]),
+                ("  noise part of (c): (c) - (a)", self.noise_err["voltage"]),
+                ("  noise part of (d): (d) - (a)", self.noise_err["both"]),
+                ("calibration cubic at beta C (e)", self.err["calibration"]),
+                (f"pure delay d(t - {self.lag_hat * self.h * 1e3:.3f} ms) - d (f)", self.err["delay"]),
+                ("remainder (a) - (e) - (f)", self.err["remainder"])]
+        for label, e in rows:
+            m, r, p, k = figures(e, self.keep)
+            out[label] = (m, r, p, float(self.t[k]), float(abs(self.vel[k])))
+        return out
+
+
+def _poly_array(C, cal):
+    c_ref, a0, a1, a2, a3 = cal
+    x = C / c_ref - 1.0
+    return a0 + x * (a1 + x * (a2 + x * a3))
+
+
+def budget_runs(names=VALIDATION, ssp_dir="ssp", stop_time=None, log=print):
+    """RunBudget per validation run (four noise cases each; about 5-10 s per case)."""
+    out = {}
+    for name in names:
+        res = {}
+        for case in NOISE_CASES:
+            t0 = time.time()
+            res[case] = run_case(name, case, ssp_dir, stop_time)
+            log(f"  {name:<13} noise {case:<8} {time.time() - t0:5.1f} s")
+        out[name] = RunBudget(name, res)
+    return out
+
+
+# ============================================================================ efficiency
+def fixed_stroke_noise(level, ssp_dir="ssp", stop_time=0.7, settle=0.2, base="Sine0p5Hz"):
+    """C_hat noise of the paper estimator at a fixed stroke: constant actuation ``level`` [V]
+    plus the sensing sine, noise = the noisy run's C_hat minus the noise-free run's (so the
+    membrane's creep does not count).  Returns a dict with the plant's C, Rs, d there, the
+    relative std of C_hat and of C_raw, and the measured samples of the noisy run."""
+    extra = {"amplifier.waveform": 1, "amplifier.v_const": float(level)}
+    rn = run_case(base, "none", ssp_dir, stop_time, extra)
+    rb = run_case(base, "both", ssp_dir, stop_time, extra)
+    t = np.asarray(rb.time)
+    keep = t >= t[0] + settle
+    C = np.asarray(rb["plant.C"])[keep]
+    noise_hat = (np.asarray(rb["estimator.C_hat"]) - np.asarray(rn["estimator.C_hat"]))[keep]
+    noise_raw = (np.asarray(rb["estimator.C_raw"]) - np.asarray(rn["estimator.C_raw"]))[keep]
+    beta = model2_factor(1000.0, float(rb.meta["step_size"]))
+    Cm = float(np.mean(C))
+    return {"level": level, "C": Cm, "Rs": float(np.mean(np.asarray(rb["plant.Rs"])[keep])),
+            "d": float(np.mean(np.asarray(rb["plant.d"])[keep])),
+            "rel_hat": float(np.std(noise_hat) / (beta * Cm)),
+            "rel_raw": float(np.std(noise_raw) / (beta * Cm)),
+            "v": np.asarray(rb["amplifier.v_meas"])[keep], "i": np.asarray(rb["amplifier.i_meas"])[keep],
+            "v0": np.asarray(rn["amplifier.v_meas"])[keep], "i0": np.asarray(rn["amplifier.i_meas"])[keep],
+            "h": float(rb.meta["step_size"])}
+
+
+def equivalent_samples(rel_std, C, Rs, f_e, amplitude, v_noise, i_noise):
+    """N for which the closed-form bound equals ``rel_std``: the samples an efficient
+    estimator needs for the same noise."""
+    one, _ = crb_closed_form(C, Rs, f_e, amplitude, v_noise, i_noise, 1)
+    return float(one ** 2 / rel_std ** 2)
+
+
+def paper_noise_synthetic(C, Rs, n=40000, seed=7, f_e=1000.0, T_s=50e-6, amplitude=100.0,
+                          v_noise=0.3, i_noise=0.2e-6, **params):
+    """Relative std of the Table I estimator's C_hat (and C_raw) on synthetic samples of an
+    ideal RC at constant C, R_s with white noise on both channels (no ADC): noisy minus
+    noise-free output, after 0.1 s of settling."""
+    from ..core.estimator.estimator import SelfSensingEstimatorCore
+    rng = np.random.default_rng(seed)
+    v0, i0 = synthetic_rc(C, Rs, f_e, T_s, amplitude, n)
+    v1 = v0 + v_noise * rng.standard_normal(n)
+    i1 = i0 + i_noise * rng.standard_normal(n)
+    out = []
+    for v, i in ((v0, i0), (v1, i1)):
+        core = SelfSensingEstimatorCore(f_e=f_e, T_s=T_s, C_init=C, Rs_init=Rs, **params)
+        r = core.process(v.tolist(), i.tolist(), t0=0.0, outputs=["C_hat", "C_raw"])
+        out.append((np.array(r["C_hat"]), np.array(r["C_raw"])))
+    k = int(0.1 / T_s)
+    beta = model2_factor(f_e, T_s)
+    return (float(np.std((out[1][0] - out[0][0])[k:]) / (beta * C)),
+            float(np.std((out[1][1] - out[0][1])[k:]) / (beta * C)))
+
+
+# ============================================================================ trade-off
+def window_class_errors(rb: RunBudget, periods=TRADEOFF_PERIODS, trend=1):
+    """The efficient window estimator with the oracle (cone) map on the run's measured
+    samples, noise-free and noisy: {periods: (noisy Errors tuple, noise-free tuple)} with
+    tuples (mean, rms, peak, t_peak) in % of the stroke range."""
+    M = int(round(1.0 / (rb.f_e * rb.h)))
+    C0 = float(np.median(rb.C / (1.0 + (rb.d / CONE_WIDTH) ** 2)))
+    out = {}
+    for p in periods:
+        n = p * M
+        res = []
+        for case in ("both", "none"):
+            C_w, _ = sliding_phasor_capacitance(rb.v_meas[case], rb.i_meas[case], n, rb.f_e, rb.h, trend)
+            # measured sample k is the plant's at k - 1; the estimate after it is output at k + 1
+            dh = cone_stroke(shift_int(C_w, 1), C0)
+            e = 100.0 * (dh - rb.d) / rb.stroke
+            keep = rb.keep & np.isfinite(e)
+            m, r, pk, k = figures(np.where(np.isfinite(e), e, 0.0), keep)
+            res.append((m, r, pk, float(rb.t[k])))
+        out[p] = tuple(res)
+    return out
+
+
+def shift_int(x, k):
+    """x delayed by k samples (NaN before)."""
+    if k == 0:
+        return x
+    return np.concatenate([np.full(k, np.nan), x[:-k]])
+
+
+def tradeoff_model(rb: RunBudget, periods=TRADEOFF_PERIODS, v_noise=0.3, i_noise=0.2e-6,
+                   adc_bits=16, realisations=3, seed=11):
+    """The bound's trade-off for one run: an estimate that is the causal boxcar of the true
+    stroke over the window (its delay, exactly, for the run's motion) plus Gaussian noise
+    with the Cramer-Rao std at the local C, R_s, d (correlated over the window like a boxcar
+    of white noise).  Returns {periods: (rms, mean peak over realisations, delay-only peak,
+    noise std at mid-stroke)} in % of the stroke range."""
+    M = int(round(1.0 / (rb.f_e * rb.h)))
+    sv = effective_noise(v_noise, -3000.0, 3000.0, adc_bits)
+    si = effective_noise(i_noise, -200e-6, 200e-6, adc_bits)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for p in periods:
+        n = p * M
+        rel, _ = crb_closed_form(rb.C, rb.Rs, rb.f_e, rb.amplitude, sv, si, n)
+        sd = 100.0 * rel * stroke_sensitivity(rb.d) / rb.stroke
+        box = np.convolve(rb.d, np.ones(n) / n, mode="full")[:rb.d.size]
+        box[:n] = rb.d[:n]
+        delayed = shift_int(box, TRANSPORT)
+        delayed[:TRANSPORT] = rb.d[:TRANSPORT]
+        e_delay = 100.0 * (delayed - rb.d) / rb.stroke
+        peaks, rmss = [], []
+        for _ in range(realisations):
+            g = np.convolve(rng.standard_normal(rb.d.size + n), np.ones(n) / math.sqrt(n), mode="valid")
+            e = e_delay + sd * g[:rb.d.size]
+            peaks.append(np.max(np.abs(e[rb.keep])))
+            rmss.append(np.sqrt(np.mean(e[rb.keep] ** 2)))
+        mid = np.argmin(np.abs(rb.d - 0.5 * (rb.d[rb.keep].max() + rb.d[rb.keep].min())))
+        out[p] = (float(np.mean(rmss)), float(np.mean(peaks)), float(np.max(np.abs(e_delay[rb.keep]))),
+                  float(sd[mid]))
+    return out
+
+
+# ============================================================================ report
+def _fmt_row(label, vals):
+    m, r, p, tp, vp = vals
+    return f"  {label:<44}{m:>8.2f}{r:>8.2f}{abs(p):>8.2f}{tp:>9.3f}{vp * 1e3:>9.1f}"
+
+
+def delay_stages(rb: RunBudget, tau_f=250e-6, mu=0.7, M=None):
+    """Theoretical lags [samples] of the stages for a slowly varying C (what each stage alone
+    would delay a ramp by) beside the measured ones."""
+    M = M or int(round(1.0 / (rb.f_e * rb.h)))
+    a = math.exp(-rb.h / tau_f)
+    return {"transport (Jacobi connections)": float(TRANSPORT),
+            "prefilter F(z) group delay at DC, a/(1-a)": a / (1.0 - a),
+            "RLS memory, mean age mu/(1-mu)": mu / (1.0 - mu),
+            "comb (29), (M-1)/2": 0.5 * (M - 1)}
+
+
+def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
+    L = []
+    w = L.append
+    w("Error budget of the paper configuration (Table I estimator, shipped calibration and seeds,")
+    w("default noise: current 0.2 uA RMS, voltage 0.3 V RMS, 16-bit ADC), cores master.")
+    w("Errors in % of each run's stroke range after the 50 ms settling time.")
+    w("")
+    for name, rb in budgets.items():
+        w(f"{name} (seed {rb.seed}, stroke range {rb.stroke * 1e3:.3f} mm, max |velocity| "
+          f"{np.max(np.abs(rb.vel[rb.keep])) * 1e3:.1f} mm/s)")
+        w(f"  {'source':<44}{'mean':>8}{'RMS':>8}{'peak':>8}{'t_peak':>9}{'|v|@pk':>9}")
+        w(f"  {'':<44}{'[%]':>8}{'[%]':>8}{'[%]':>8}{'[s]':>9}{'[mm/s]':>9}")
+        tab = rb.table()
+        for label, vals in tab.items():
+            w(_fmt_row(label, vals))
+        e = rb.err
+        rq = lambda k: figures(e[k], rb.keep)[1]  # noqa: E731
+        nq = lambda k: figures(rb.noise_err[k], rb.keep)[1]  # noqa: E731
+        w(f"  quadrature: sqrt((a)^2 + noise(d)^2) = {math.hypot(rq('none'), nq('both')):.2f} vs (d) "
+          f"{rq('both'):.2f};  sqrt(noise(b)^2 + noise(c)^2) = {math.hypot(nq('current'), nq('voltage')):.2f}"
+          f" vs noise(d) {nq('both'):.2f}")
+        w(f"  share of the noise variance: voltage {nq('voltage') ** 2 / nq('both') ** 2 * 100:.0f} %, "
+          f"current {nq('current') ** 2 / nq('both') ** 2 * 100:.0f} %")
+        snap = rb.snap
+        pk = {}
+        for k in ("none", "both"):
+            _, _, _, kk = figures(e[k], rb.keep)
+            pk[k] = kk
+        nb = rb.noise_err["both"]
+        _, _, _, kn = figures(nb, rb.keep)
+        w(f"  peak of (d) at t = {rb.t[pk['both']]:.4f} s ({'snap-through' if snap[pk['both']] else 'slow part'}"
+          f", |v| {abs(rb.vel[pk['both']]) * 1e3:.1f} mm/s): (a) there {e['none'][pk['both']]:+.2f} %, "
+          f"noise part there {nb[pk['both']]:+.2f} %")
+        w(f"  peak of the noise part {abs(nb[kn]):.2f} % at t = {rb.t[kn]:.4f} s "
+          f"({'snap-through' if snap[kn] else 'slow part'}); over the snap-throughs only "
+          f"({snap.mean() * 100:.1f} % of the run): (d) peak {np.max(np.abs(e['both'][snap])):.2f} %, "
+          f"outside {np.max(np.abs(e['both'][rb.keep & ~snap])):.2f} %")
+        w(f"  lag behind beta C at the snap-throughs: C_raw {rb.lag_raw:.2f} samples, C_hat {rb.lag_hat:.2f} "
+          f"samples = {rb.lag_hat * h * 1e3:.3f} ms (comb adds {rb.lag_hat - rb.lag_raw:.2f})")
+        w("")
+    rb0 = next(iter(budgets.values()))
+    w("Delay stages, theory for a slowly varying C [samples of 50 us]:")
+    for k, v in delay_stages(rb0).items():
+        w(f"  {k:<50}{v:6.2f}")
+    w(f"  {'sum':<50}{sum(delay_stages(rb0).values()):6.2f}")
+    w("  (the prefilter acts on both sides of the regression, so it delays theta by less than its")
+    w("  group delay: the measured lag of C_raw is transport + prefilter + RLS together)")
+    w("")
+    w("Cramer-Rao bound, RC series at the paper's injection (100 V, 1 kHz, 20 kHz sampling),")
+    w("sigma_C/C >= sqrt(2/N) sqrt(sv^2/|V|^2 + si^2/|I|^2) sqrt(1 + (w Rs C)^2), sv = 0.3011 V")
+    w("(0.3 V + 16-bit quantization), si = 0.2000 uA; whole periods, offsets unknown:")
+    sv = effective_noise(0.3, -3000.0, 3000.0, 16)
+    si = effective_noise(0.2e-6, -200e-6, 200e-6, 16)
+    w(f"  {'point':<28}{'C [pF]':>8}{'Rs [MOhm]':>10}{'wRsC':>6}{'|I| [uA]':>9}"
+      f"{'N=20':>8}{'N=40':>8}{'N=100':>8}   [% std of C]   stroke std at N=20 [um]")
+    for f in fixed:
+        row = [crb_closed_form(f["C"], f["Rs"], 1000.0, 100.0, sv, si, n)[0] * 100 for n in (20, 40, 100)]
+        wrc = 2 * math.pi * 1000 * f["Rs"] * f["C"]
+        w(f"  {f'{f[chr(108) + chr(101) + chr(118) + chr(101) + chr(108)]:.0f} V, d = {f[chr(100)] * 1e3:.2f} mm':<28}"
+          f"{f['C'] * 1e12:>8.1f}{f['Rs'] * 1e-6:>10.3f}{wrc:>6.2f}"
+          f"{current_amplitude(f['C'], f['Rs'], 1000.0, 100.0) * 1e6:>9.1f}"
+          + "".join(f"{x:>8.3f}" for x in row)
+          + f"   {row[0] / 100 * stroke_sensitivity(f['d']) * 1e6:>10.1f}")
+    f = fixed[len(fixed) // 2]
+    w("  variants at the middle point, N = 20 / 40:")
+    for lab, kw in (("offsets only (closed form)", {}), ("offset + linear trend per channel", {"trend": 1}),
+                    ("voltage waveform known (current noise only)", {"known_voltage": True})):
+        a = [crb_numeric(f["C"], f["Rs"], 1000.0, h, 100.0, sv, si, n, **kw)[0] * 100 for n in (20, 40)]
+        w(f"    {lab:<46}{a[0]:.3f} / {a[1]:.3f} %")
+    sh = [(sv / 100.0) ** 2, (si / current_amplitude(f['C'], f['Rs'], 1000.0, 100.0)) ** 2]
+    w(f"  channel shares of the bound there: voltage {sh[0] / sum(sh) * 100:.0f} %, current "
+      f"{sh[1] / sum(sh) * 100:.0f} % of the variance")
+    w("")
+    w("Efficiency of the paper's estimator (Table I: model 2, mu 0.7, tau_f 250 us, comb M = 20):")
+    w("C_hat noise at a fixed stroke (noisy minus noise-free run, 0.5 s after 0.2 s of settling)")
+    w(f"  {'point':<28}{'C_hat std':>10}{'C_raw std':>10}{'CRB(N_d)':>10}{'eff.':>7}{'N_eq':>7}"
+      f"{'CRB(60)':>9}   (N_d = 2 lag + 1 = the window of the same delay)")
+    lag = float(np.mean([rb.lag_hat for rb in budgets.values()])) - TRANSPORT
+    n_d = 2.0 * lag + 1.0
+    for f in fixed:
+        b_d = crb_closed_form(f["C"], f["Rs"], 1000.0, 100.0, sv, si, n_d)[0]
+        b_60 = crb_closed_form(f["C"], f["Rs"], 1000.0, 100.0, sv, si, 60)[0]
+        neq = equivalent_samples(f["rel_hat"], f["C"], f["Rs"], 1000.0, 100.0, sv, si)
+        w(f"  {f'{f[chr(108) + chr(101) + chr(118) + chr(101) + chr(108)]:.0f} V, d = {f[chr(100)] * 1e3:.2f} mm':<28}"
+          f"{f['rel_hat'] * 100:>9.3f}%{f['rel_raw'] * 100:>9.3f}%{b_d * 100:>9.3f}%"
+          f"{(b_d / f['rel_hat']) ** 2:>7.2f}{neq:>7.1f}{b_60 * 100:>8.3f}%")
+    w(f"  lag of C_hat behind C (runs' mean, without the {TRANSPORT} samples of transport): {lag:.2f} samples,"
+      f" so N_d = {n_d:.1f}")
+    w(f"  synthetic ideal RC (C {synth['C'] * 1e12:.0f} pF, Rs {synth['Rs'] * 1e-6:.2f} MOhm, no ADC): "
+      f"C_hat {synth['hat'] * 100:.3f} %, C_raw {synth['raw'] * 100:.3f} %, CRB(N_d) "
+      f"{synth['crb_d'] * 100:.3f} %, CRB(20) {synth['crb20'] * 100:.3f} %")
+    w("")
+    w("Delay/noise trade-off, class 'causal estimate from the last N samples' (efficient")
+    w("window estimator: least-squares phasors with offset and trend on both channels, oracle")
+    w("cone map d = w sqrt(C/C0 - 1)), on each run's measured samples with the shipped seeds;")
+    w("beside it the model: causal boxcar of the true stroke + CRB noise (trend nuisances not")
+    w("included, 3 noise realisations). Peak / RMS in %.")
+    head = f"  {'N':>5}{'T [ms]':>8}" + "".join(f"{n[:12]:>26}" for n in trade)
+    w(head)
+    w(f"  {'':>13}" + "".join(f"{'win pk/rms  nf pk | model pk':>26}" for _ in trade))
+    for p in TRADEOFF_PERIODS:
+        n = p * 20
+        line = f"  {n:>5}{n * h * 1e3:>8.2f}"
+        for name in trade:
+            (m, r, pk, _), (_, _, pk0, _) = trade[name][p]
+            mr, mp, md, ms = model[name][p]
+            line += f"{abs(pk):>7.2f}/{r:<5.2f}{abs(pk0):>6.2f} |{mp:>6.2f}"
+        w(line)
+    w("  best peak of the class per run (window N) vs the paper configuration and the target 0.5x:")
+    for name in trade:
+        best = min(TRADEOFF_PERIODS, key=lambda p: abs(trade[name][p][0][2]))
+        pb = abs(trade[name][best][0][2])
+        bm = min(TRADEOFF_PERIODS, key=lambda p: model[name][p][1])
+        w(f"    {name:<14} window estimator {pb:.2f} % at N = {best * 20} (model {model[name][bm][1]:.2f} % "
+          f"at N = {bm * 20}); paper {peaks_paper[name]:.2f} %, target {0.5 * peaks_paper[name]:.2f} %")
+    return "\n".join(L)
+
+
+def plot(budgets, trade, model, peaks_paper, fixed, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = list(budgets)
+    fig, axes = plt.subplots(len(names) + 1, 2, figsize=(13, 3.0 * (len(names) + 1)))
+    for row, name in enumerate(names):
+        rb = budgets[name]
+        ax = axes[row, 0]
+        t = rb.t
+        ax.plot(t, rb.err["both"], lw=0.3, color="0.6", label="(d) both noises")
+        ax.plot(t, rb.err["none"], lw=0.6, color="C0", label="(a) noise-free")
+        ax.plot(t, rb.err["calibration"], lw=0.8, color="C2", label="(e) calibration")
+        _, _, pk, k = figures(rb.err["both"], rb.keep)
+        ax.axvline(t[k], color="C3", lw=0.8, ls=":")
+        ax.set_xlim(t[0] + SETTLE_TIME, t[-1])
+        ax.set_ylabel("error [% stroke]")
+        ax.set_title(f"{name}: peak {abs(pk):.2f} % at t = {t[k]:.3f} s (dotted)", fontsize=9)
+        if row == 0:
+            ax.legend(fontsize=7, loc="upper right", ncol=3)
+        ax2 = axes[row, 1]
+        lo, hi = t[k] - 0.06, t[k] + 0.06
+        z = (t >= lo) & (t <= hi)
+        ax2.plot(t[z], rb.err["both"][z], lw=0.6, color="0.5", label="(d)")
+        ax2.plot(t[z], rb.err["none"][z], lw=1.0, color="C0", label="(a)")
+        ax2.plot(t[z], rb.err["delay"][z], lw=1.0, color="C1", ls="--", label="(f) pure delay")
+        ax2.plot(t[z], rb.noise_err["both"][z], lw=0.6, color="C3", alpha=0.7, label="noise part (d)-(a)")
+        ax3 = ax2.twinx()
+        ax3.plot(t[z], rb.vel[z] * 1e3, lw=0.8, color="k", alpha=0.4)
+        ax3.set_ylabel("velocity [mm/s]", fontsize=8)
+        ax2.set_title(f"{name}: around the peak (grey line: stroke velocity)", fontsize=9)
+        ax2.set_ylabel("error [% stroke]")
+        if row == 0:
+            ax2.legend(fontsize=7, loc="lower left", ncol=2)
+    ax = axes[-1, 0]
+    for j, name in enumerate(names):
+        T = [p * 20 * budgets[name].h * 1e3 for p in TRADEOFF_PERIODS]
+        ax.plot(T, [abs(trade[name][p][0][2]) for p in TRADEOFF_PERIODS], "o-", color=f"C{j}", label=name)
+        ax.plot(T, [model[name][p][1] for p in TRADEOFF_PERIODS], "--", color=f"C{j}", alpha=0.7)
+        ax.axhline(0.5 * peaks_paper[name], color=f"C{j}", lw=0.8, ls=":")
+    ax.set_xlabel("window T [ms] (delay ~ T/2)")
+    ax.set_ylabel("peak error [% stroke]")
+    ax.set_ylim(0, None)
+    ax.set_title("window class: measured (o-), CRB model (--), target 0.5 x paper (:)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax = axes[-1, 1]
+    dd = np.linspace(2.2e-3, 5.8e-3, 100)
+    rb = budgets[names[0]]
+    order = np.argsort(rb.d)
+    Rs_of_d = np.interp(dd, rb.d[order], rb.Rs[order])
+    C0 = float(np.median(rb.C / (1.0 + (rb.d / CONE_WIDTH) ** 2)))
+    Cd = C0 * (1 + (dd / CONE_WIDTH) ** 2)
+    sv = effective_noise(0.3, -3000.0, 3000.0, 16)
+    si = effective_noise(0.2e-6, -200e-6, 200e-6, 16)
+    for n, ls in ((20, "-"), (80, "--")):
+        rel = crb_closed_form(Cd, Rs_of_d, 1000.0, 100.0, sv, si, n)[0]
+        ax.plot(dd * 1e3, rel * stroke_sensitivity(dd) * 1e6, ls, color="C0", label=f"CRB stroke std, N = {n}")
+    ax.plot([f["d"] * 1e3 for f in fixed], [f["rel_hat"] * stroke_sensitivity(f["d"]) * 1e6 for f in fixed],
+            "s", color="C3", label="paper estimator (fixed stroke)")
+    ax.set_xlabel("stroke d [mm]")
+    ax.set_ylabel("std of d_hat [um]")
+    ax.set_ylim(0, None)
+    ax.legend(fontsize=7)
+    ax.set_title("noise floor along the stroke", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m deasense.analysis.error_budget",
+                                 description="error budget of the paper configuration and the "
+                                             "Cramer-Rao bound of C_hat (issue 16)")
+    ap.add_argument("--ssp-dir", default="ssp")
+    ap.add_argument("--out", default=os.path.join("results", "budget"))
+    ap.add_argument("--stop-time", type=float, default=None,
+                    help="shorten every validation run (default: the full runs)")
+    ap.add_argument("--runs", nargs="*", default=list(VALIDATION))
+    a = ap.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
+    t0 = time.time()
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    log("budget runs (4 noise cases per run):")
+    budgets = budget_runs(a.runs, a.ssp_dir, a.stop_time, log)
+    log("fixed-stroke runs:")
+    fixed = [fixed_stroke_noise(level, a.ssp_dir) for level in FIXED_LEVELS]
+    mid = fixed[len(fixed) // 2]
+    hat, raw = paper_noise_synthetic(mid["C"], mid["Rs"])
+    lag = float(np.mean([rb.lag_hat for rb in budgets.values()])) - TRANSPORT
+    synth = {"C": mid["C"], "Rs": mid["Rs"], "hat": hat, "raw": raw,
+             "crb_d": crb_closed_form(mid["C"], mid["Rs"], 1000.0, 100.0, 0.3, 0.2e-6, 2 * lag + 1)[0],
+             "crb20": crb_closed_form(mid["C"], mid["Rs"], 1000.0, 100.0, 0.3, 0.2e-6, 20)[0]}
+    log("trade-off:")
+    trade = {n: window_class_errors(rb) for n, rb in budgets.items()}
+    model = {n: tradeoff_model(rb) for n, rb in budgets.items()}
+    peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
+    text = report(budgets, fixed, synth, trade, model, peaks)
+    text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"
+    with open(os.path.join(a.out, "budget.txt"), "w") as fh:
+        fh.write(text)
+    plot(budgets, trade, model, peaks, fixed, os.path.join(a.out, "budget.png"))
+    print(text)
+    print(f"wrote {os.path.join(a.out, 'budget.txt')} and budget.png")
+
+
+if __name__ == "__main__":
+    main()
