@@ -80,7 +80,7 @@ TRANSPORT = 2
 SNAP_VELOCITY = 0.02
 
 #: Windows of the trade-off, in sensing periods.
-TRADEOFF_PERIODS = (1, 2, 3, 4, 5, 6, 8, 10)
+TRADEOFF_PERIODS = (1, 2, 3, 4, 6, 8, 12, 16, 20)
 
 #: The cone's width [m] (plant r_out - r_in, defaults): C(d) = C0 (1 + d^2 / w^2).
 CONE_WIDTH = 5e-3
@@ -302,8 +302,9 @@ class RunBudget:
     """The budget of one validation run: figures per source (Errors-like tuples in %), where
     the peaks are, the delays, and the recorded signals needed by the trade-off."""
 
-    def __init__(self, name, results):
+    def __init__(self, name, results, filter_lag):
         self.name = name
+        self.filter_lag = float(filter_lag)
         r = results["both"]
         self.t = np.asarray(r.time)
         self.d = np.asarray(r["plant.d"])
@@ -342,7 +343,8 @@ class RunBudget:
         rate = np.gradient(ref)
         self.lag_raw = lag_behind(np.asarray(rn["estimator.C_raw"]), ref, rate, snap)
         self.lag_hat = lag_behind(np.asarray(rn["estimator.C_hat"]), ref, rate, snap)
-        self.err["delay"] = pct(shift(self.d, self.lag_hat) - self.d)
+        self.delay = TRANSPORT + self.filter_lag
+        self.err["delay"] = pct(shift(self.d, self.delay) - self.d)
         self.err["remainder"] = self.err["none"] - self.err["calibration"] - self.err["delay"]
         # noise-only references for the trade-off and the bound
         self.v_meas = {k: np.asarray(v["amplifier.v_meas"]) for k, v in results.items()}
@@ -357,7 +359,7 @@ class RunBudget:
                 ("  noise part of (c): (c) - (a)", self.noise_err["voltage"]),
                 ("  noise part of (d): (d) - (a)", self.noise_err["both"]),
                 ("calibration cubic at beta C (e)", self.err["calibration"]),
-                (f"pure delay d(t - {self.lag_hat * self.h * 1e3:.3f} ms) - d (f)", self.err["delay"]),
+                (f"pure delay d(t - {self.delay * self.h * 1e3:.3f} ms) - d (f)", self.err["delay"]),
                 ("remainder (a) - (e) - (f)", self.err["remainder"])]
         for label, e in rows:
             m, r, p, k = figures(e, self.keep)
@@ -371,8 +373,10 @@ def _poly_array(C, cal):
     return a0 + x * (a1 + x * (a2 + x * a3))
 
 
-def budget_runs(names=VALIDATION, ssp_dir="ssp", stop_time=None, log=print):
+def budget_runs(names=VALIDATION, ssp_dir="ssp", stop_time=None, log=print, filter_lag=None):
     """RunBudget per validation run (four noise cases each; about 5-10 s per case)."""
+    if filter_lag is None:
+        filter_lag = chain_lag()[0]
     out = {}
     for name in names:
         res = {}
@@ -380,7 +384,7 @@ def budget_runs(names=VALIDATION, ssp_dir="ssp", stop_time=None, log=print):
             t0 = time.time()
             res[case] = run_case(name, case, ssp_dir, stop_time)
             log(f"  {name:<13} noise {case:<8} {time.time() - t0:5.1f} s")
-        out[name] = RunBudget(name, res)
+        out[name] = RunBudget(name, res, filter_lag)
     return out
 
 
@@ -437,6 +441,44 @@ def paper_noise_synthetic(C, Rs, n=40000, seed=7, f_e=1000.0, T_s=50e-6, amplitu
             float(np.std((out[1][1] - out[0][1])[k:]) / (beta * C)))
 
 
+def chain_lag(rate=12.0, C0=1.4e-10, Rs=1.3e6, f_e=1000.0, T_s=50e-6, amplitude=100.0,
+              quasi_static=True, bias=2000.0, **params):
+    """Lag [samples] of the estimator's C_hat and C_raw behind a capacitance ramp of relative
+    ``rate`` [1/s] (12 /s: the fastest snap-through of the runs), noise-free, measured as
+    (beta C - C_hat) / (beta dC per sample) over 10 ms in the steady tracking, the output
+    after sample k compared with C at t_{k+1} (so without the co-simulation's transport).
+
+    ``quasi_static`` True: sample k is the steady-state response at C(t_k) (the filter
+    chain's own lag, no physics); False: the exact RC response to v = bias + sine with a
+    time-varying C (solve_ivp), which adds the motional current dC/dt v_C that model (20)
+    does not know.  Returns (lag of C_hat, mean lag of C_raw, RMS ripple of C_raw in %)."""
+    from ..core.estimator.estimator import SelfSensingEstimatorCore
+    w = 2.0 * np.pi * f_e
+    T = 0.03
+    tt = np.arange(int(round(T / T_s))) * T_s
+    Cf = lambda t: C0 * (1.0 + rate * (t - 0.02))  # noqa: E731
+    if quasi_static:
+        y = 1j * w * Cf(tt) / (1.0 + 1j * w * Rs * Cf(tt))
+        ph = amplitude * np.exp(1j * w * tt)
+        v, i = bias + ph.real, (y * ph).real
+    else:
+        from scipy.integrate import solve_ivp
+        vf = lambda t: bias + amplitude * np.cos(w * t)  # noqa: E731
+        sol = solve_ivp(lambda t, q: [(vf(t) - q[0] / Cf(t)) / Rs], (0.0, tt[-1]), [Cf(0.0) * bias],
+                        t_eval=tt, rtol=1e-11, atol=1e-22, method="DOP853", max_step=T_s / 4)
+        v = vf(tt)
+        i = (v - sol.y[0] / Cf(tt)) / Rs
+    core = SelfSensingEstimatorCore(f_e=f_e, T_s=T_s, C_init=Cf(0.0), Rs_init=Rs, **params)
+    r = core.process(v.tolist(), i.tolist(), t0=0.0, outputs=["C_hat", "C_raw"])
+    beta = model2_factor(f_e, T_s)
+    k = slice(int(0.015 / T_s), int(0.025 / T_s))
+    Ct = beta * Cf(tt + T_s)
+    step = beta * C0 * rate * T_s
+    ch, cr = np.array(r["C_hat"]), np.array(r["C_raw"])
+    return (float(np.mean((Ct - ch)[k]) / step), float(np.mean((Ct - cr)[k]) / step),
+            float(np.std(cr[k] / Ct[k]) * 100.0))
+
+
 # ============================================================================ trade-off
 def window_class_errors(rb: RunBudget, periods=TRADEOFF_PERIODS, trend=1):
     """The efficient window estimator with the oracle (cone) map on the run's measured
@@ -448,14 +490,19 @@ def window_class_errors(rb: RunBudget, periods=TRADEOFF_PERIODS, trend=1):
     for p in periods:
         n = p * M
         res = []
+        dhs = []
         for case in ("both", "none"):
             C_w, _ = sliding_phasor_capacitance(rb.v_meas[case], rb.i_meas[case], n, rb.f_e, rb.h, trend)
             # measured sample k is the plant's at k - 1; the estimate after it is output at k + 1
             dh = cone_stroke(shift_int(C_w, 1), C0)
+            dhs.append(dh)
             e = 100.0 * (dh - rb.d) / rb.stroke
             keep = rb.keep & np.isfinite(e)
             m, r, pk, k = figures(np.where(np.isfinite(e), e, 0.0), keep)
             res.append((m, r, pk, float(rb.t[k])))
+        noise = 100.0 * (dhs[0] - dhs[1]) / rb.stroke
+        ok = rb.keep & np.isfinite(noise)
+        res.append(float(np.sqrt(np.mean(noise[ok] ** 2))))
         out[p] = tuple(res)
     return out
 
@@ -467,36 +514,59 @@ def shift_int(x, k):
     return np.concatenate([np.full(k, np.nan), x[:-k]])
 
 
-def tradeoff_model(rb: RunBudget, periods=TRADEOFF_PERIODS, v_noise=0.3, i_noise=0.2e-6,
-                   adc_bits=16, realisations=3, seed=11):
-    """The bound's trade-off for one run: an estimate that is the causal boxcar of the true
-    stroke over the window (its delay, exactly, for the run's motion) plus Gaussian noise
-    with the Cramer-Rao std at the local C, R_s, d (correlated over the window like a boxcar
-    of white noise).  Returns {periods: (rms, mean peak over realisations, delay-only peak,
-    noise std at mid-stroke)} in % of the stroke range."""
+def class_weights(n, kind, transport=TRANSPORT):
+    """FIR weights over the ages transport .. transport + n - 1 samples of a causal estimate
+    from a window of n samples: ``"average"`` the boxcar (mean age transport + (n-1)/2),
+    ``"predict"`` the least-squares line through the window evaluated now (age 0: the
+    window's estimate extrapolated over its own lag and the transport; exact for a ramp)."""
+    age = transport + np.arange(n, dtype=float)
+    if kind == "average":
+        return age, np.full(n, 1.0 / n)
+    if kind == "predict":
+        A = np.vstack([np.ones(n), -age]).T
+        return age, np.linalg.pinv(A)[0]
+    raise ValueError(f"unknown estimator class {kind!r}")
+
+
+def tradeoff_model(rb: RunBudget, periods=TRADEOFF_PERIODS, kind="average", v_noise=0.3,
+                   i_noise=0.2e-6, adc_bits=16, realisations=3, seed=11):
+    """The bound's trade-off for one run and one class of estimators (:func:`class_weights`):
+    the estimate is the class's FIR of the TRUE stroke (its delay or prediction error,
+    exactly, for the run's motion) plus Gaussian noise: per-sample information at the
+    Cramer-Rao level for the local C, R_s, d (std CRB(N=1)), weighted by the same FIR, so
+    the noise std is CRB(N) for the boxcar and sqrt(n sum w^2) CRB(N) in general.
+
+    Returns {periods: (rms, mean peak over realisations, delay-only peak, noise std at
+    mid-stroke, mean peak over the snap-throughs only, mean peak outside them)} in % of the
+    stroke range."""
     M = int(round(1.0 / (rb.f_e * rb.h)))
     sv = effective_noise(v_noise, -3000.0, 3000.0, adc_bits)
     si = effective_noise(i_noise, -200e-6, 200e-6, adc_bits)
     rng = np.random.default_rng(seed)
+    rel1, _ = crb_closed_form(rb.C, rb.Rs, rb.f_e, rb.amplitude, sv, si, 1)
+    sd1 = 100.0 * rel1 * stroke_sensitivity(rb.d) / rb.stroke
+    mid = np.argmin(np.abs(rb.d - 0.5 * (rb.d[rb.keep].max() + rb.d[rb.keep].min())))
     out = {}
     for p in periods:
         n = p * M
-        rel, _ = crb_closed_form(rb.C, rb.Rs, rb.f_e, rb.amplitude, sv, si, n)
-        sd = 100.0 * rel * stroke_sensitivity(rb.d) / rb.stroke
-        box = np.convolve(rb.d, np.ones(n) / n, mode="full")[:rb.d.size]
-        box[:n] = rb.d[:n]
-        delayed = shift_int(box, TRANSPORT)
-        delayed[:TRANSPORT] = rb.d[:TRANSPORT]
-        e_delay = 100.0 * (delayed - rb.d) / rb.stroke
-        peaks, rmss = [], []
+        age, wts = class_weights(n, kind)
+        kern = np.zeros(int(age[-1]) + 1)
+        kern[age.astype(int)] = wts
+        est = np.convolve(rb.d, kern, mode="full")[:rb.d.size]
+        est[:kern.size] = rb.d[:kern.size]
+        e_delay = 100.0 * (est - rb.d) / rb.stroke
+        gain = math.sqrt(float(np.sum(wts * wts)))
+        peaks, rmss, snaps, slows = [], [], [], []
+        slow = rb.keep & ~rb.snap
         for _ in range(realisations):
-            g = np.convolve(rng.standard_normal(rb.d.size + n), np.ones(n) / math.sqrt(n), mode="valid")
-            e = e_delay + sd * g[:rb.d.size]
+            g = np.convolve(rng.standard_normal(rb.d.size + n - 1), wts / gain, mode="valid")
+            e = e_delay + sd1 * gain * g
             peaks.append(np.max(np.abs(e[rb.keep])))
             rmss.append(np.sqrt(np.mean(e[rb.keep] ** 2)))
-        mid = np.argmin(np.abs(rb.d - 0.5 * (rb.d[rb.keep].max() + rb.d[rb.keep].min())))
+            snaps.append(np.max(np.abs(e[rb.snap])))
+            slows.append(np.max(np.abs(e[slow])))
         out[p] = (float(np.mean(rmss)), float(np.mean(peaks)), float(np.max(np.abs(e_delay[rb.keep]))),
-                  float(sd[mid]))
+                  float(sd1[mid] * gain), float(np.mean(snaps)), float(np.mean(slows)))
     return out
 
 
@@ -517,7 +587,7 @@ def delay_stages(rb: RunBudget, tau_f=250e-6, mu=0.7, M=None):
             "comb (29), (M-1)/2": 0.5 * (M - 1)}
 
 
-def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
+def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
     L = []
     w = L.append
     w("Error budget of the paper configuration (Table I estimator, shipped calibration and seeds,")
@@ -554,8 +624,9 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
           f"({'snap-through' if snap[kn] else 'slow part'}); over the snap-throughs only "
           f"({snap.mean() * 100:.1f} % of the run): (d) peak {np.max(np.abs(e['both'][snap])):.2f} %, "
           f"outside {np.max(np.abs(e['both'][rb.keep & ~snap])):.2f} %")
-        w(f"  lag behind beta C at the snap-throughs: C_raw {rb.lag_raw:.2f} samples, C_hat {rb.lag_hat:.2f} "
-          f"samples = {rb.lag_hat * h * 1e3:.3f} ms (comb adds {rb.lag_hat - rb.lag_raw:.2f})")
+        w(f"  effective lag of the noise-free C_hat behind beta C at the snap-throughs (least squares, "
+          f"transport included): {rb.lag_hat:.2f} samples = {rb.lag_hat * h * 1e3:.3f} ms "
+          f"(C_raw {rb.lag_raw:.2f}); the chain's own: {rb.delay:.2f} samples")
         w("")
     rb0 = next(iter(budgets.values()))
     w("Delay stages, theory for a slowly varying C [samples of 50 us]:")
@@ -563,7 +634,9 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
         w(f"  {k:<50}{v:6.2f}")
     w(f"  {'sum':<50}{sum(delay_stages(rb0).values()):6.2f}")
     w("  (the prefilter acts on both sides of the regression, so it delays theta by less than its")
-    w("  group delay: the measured lag of C_raw is transport + prefilter + RLS together)")
+    w("  group delay). Measured on a C ramp of 12 /s (the fastest snap), noise-free, without transport:")
+    for lab, (lh, lr, rip) in lags.items():
+        w(f"  {lab:<58} C_hat {lh:6.2f}, C_raw {lr:6.2f} samples, C_raw ripple {rip:.2f} %")
     w("")
     w("Cramer-Rao bound, RC series at the paper's injection (100 V, 1 kHz, 20 kHz sampling),")
     w("sigma_C/C >= sqrt(2/N) sqrt(sv^2/|V|^2 + si^2/|I|^2) sqrt(1 + (w Rs C)^2), sv = 0.3011 V")
@@ -594,7 +667,7 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
     w("C_hat noise at a fixed stroke (noisy minus noise-free run, 0.5 s after 0.2 s of settling)")
     w(f"  {'point':<28}{'C_hat std':>10}{'C_raw std':>10}{'CRB(N_d)':>10}{'eff.':>7}{'N_eq':>7}"
       f"{'CRB(60)':>9}   (N_d = 2 lag + 1 = the window of the same delay)")
-    lag = float(np.mean([rb.lag_hat for rb in budgets.values()])) - TRANSPORT
+    lag = rb0.filter_lag
     n_d = 2.0 * lag + 1.0
     for f in fixed:
         b_d = crb_closed_form(f["C"], f["Rs"], 1000.0, 100.0, sv, si, n_d)[0]
@@ -603,35 +676,52 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, h=50e-6):
         w(f"  {f'{f[chr(108) + chr(101) + chr(118) + chr(101) + chr(108)]:.0f} V, d = {f[chr(100)] * 1e3:.2f} mm':<28}"
           f"{f['rel_hat'] * 100:>9.3f}%{f['rel_raw'] * 100:>9.3f}%{b_d * 100:>9.3f}%"
           f"{(b_d / f['rel_hat']) ** 2:>7.2f}{neq:>7.1f}{b_60 * 100:>8.3f}%")
-    w(f"  lag of C_hat behind C (runs' mean, without the {TRANSPORT} samples of transport): {lag:.2f} samples,"
-      f" so N_d = {n_d:.1f}")
+    w(f"  filter-chain lag of C_hat (quasi-static ramp, without the {TRANSPORT} samples of transport): "
+      f"{lag:.2f} samples, so N_d = {n_d:.1f}")
     w(f"  synthetic ideal RC (C {synth['C'] * 1e12:.0f} pF, Rs {synth['Rs'] * 1e-6:.2f} MOhm, no ADC): "
       f"C_hat {synth['hat'] * 100:.3f} %, C_raw {synth['raw'] * 100:.3f} %, CRB(N_d) "
       f"{synth['crb_d'] * 100:.3f} %, CRB(20) {synth['crb20'] * 100:.3f} %")
     w("")
-    w("Delay/noise trade-off, class 'causal estimate from the last N samples' (efficient")
-    w("window estimator: least-squares phasors with offset and trend on both channels, oracle")
-    w("cone map d = w sqrt(C/C0 - 1)), on each run's measured samples with the shipped seeds;")
-    w("beside it the model: causal boxcar of the true stroke + CRB noise (trend nuisances not")
-    w("included, 3 noise realisations). Peak / RMS in %.")
-    head = f"  {'N':>5}{'T [ms]':>8}" + "".join(f"{n[:12]:>26}" for n in trade)
-    w(head)
-    w(f"  {'':>13}" + "".join(f"{'win pk/rms  nf pk | model pk':>26}" for _ in trade))
-    for p in TRADEOFF_PERIODS:
-        n = p * 20
-        line = f"  {n:>5}{n * h * 1e3:>8.2f}"
-        for name in trade:
-            (m, r, pk, _), (_, _, pk0, _) = trade[name][p]
-            mr, mp, md, ms = model[name][p]
-            line += f"{abs(pk):>7.2f}/{r:<5.2f}{abs(pk0):>6.2f} |{mp:>6.2f}"
-        w(line)
-    w("  best peak of the class per run (window N) vs the paper configuration and the target 0.5x:")
+    w("Delay/noise trade-off. Model (the bound's view): the estimate is a causal FIR of the TRUE")
+    w("stroke over the last N samples (after the 2 samples of transport) plus noise at the")
+    w("Cramer-Rao level for the local C, Rs, d: class 'average' (boxcar, delay ~ N/2) and class")
+    w("'predict' (least-squares line through the window, extrapolated to now: no lag on a ramp,")
+    w("noise x sqrt(n sum w^2) ~ 2); peak = mean of 3 noise realisations, RMS, and the delay-only")
+    w("peak (no noise).  'window est.': the efficient window estimator itself (least-squares")
+    w("phasors with offset and trend on both channels, oracle cone map) on the run's measured")
+    w("samples (shipped seeds): noisy peak / noise-free peak.  All in %.")
     for name in trade:
-        best = min(TRADEOFF_PERIODS, key=lambda p: abs(trade[name][p][0][2]))
-        pb = abs(trade[name][best][0][2])
-        bm = min(TRADEOFF_PERIODS, key=lambda p: model[name][p][1])
-        w(f"    {name:<14} window estimator {pb:.2f} % at N = {best * 20} (model {model[name][bm][1]:.2f} % "
-          f"at N = {bm * 20}); paper {peaks_paper[name]:.2f} %, target {0.5 * peaks_paper[name]:.2f} %")
+        w(f"  {name}: paper configuration peak {peaks_paper[name]:.2f} %, RMS "
+          f"{figures(budgets[name].err['both'], budgets[name].keep)[1]:.2f} %; target peak "
+          f"{0.5 * peaks_paper[name]:.2f} %")
+        w(f"    {'':>13} | {'average':<33} | {'predict':<33} | window estimator")
+        w(f"    {'N':>5}{'T [ms]':>8} | {'peak':>6}{'RMS':>6}{'delay':>7}{'snap':>7}{'slow':>7} | "
+          f"{'peak':>6}{'RMS':>6}{'delay':>7}{'snap':>7}{'slow':>7} | {'peak':>7}{'nf-pk':>7}{'noise':>7}")
+        for p in TRADEOFF_PERIODS:
+            n = p * 20
+            ra, pa, da, _, sa, la = model[name]["average"][p]
+            rp, pp, dp, _, sp, lp = model[name]["predict"][p]
+            (_, _, pk, _), (_, _, pk0, _), nr = trade[name][p]
+            w(f"    {n:>5}{n * h * 1e3:>8.2f} | {pa:>6.2f}{ra:>6.2f}{da:>7.2f}{sa:>7.2f}{la:>7.2f} | "
+              f"{pp:>6.2f}{rp:>6.2f}{dp:>7.2f}{sp:>7.2f}{lp:>7.2f} | {abs(pk):>7.2f}{abs(pk0):>7.2f}{nr:>7.2f}")
+    w("  best of each class (model):")
+    for name in trade:
+        parts = []
+        for kind in ("average", "predict"):
+            best = min(TRADEOFF_PERIODS, key=lambda p: model[name][kind][p][1])
+            parts.append(f"{kind} {model[name][kind][best][1]:.2f} % at N = {best * 20} "
+                         f"(RMS {model[name][kind][best][0]:.2f} %)")
+        w(f"    {name:<14} " + "; ".join(parts) + f"; paper {peaks_paper[name]:.2f} %, target "
+          f"{0.5 * peaks_paper[name]:.2f} %")
+    w("  adaptive window (a long window in the slow parts, the best one in the snap-throughs):")
+    w("  max(min_N snap peak, min_N slow peak) of the predict class, per run:")
+    for name in trade:
+        mp = model[name]["predict"]
+        bs = min(TRADEOFF_PERIODS, key=lambda p: mp[p][4])
+        bl = min(TRADEOFF_PERIODS, key=lambda p: mp[p][5])
+        w(f"    {name:<14} snap-throughs {mp[bs][4]:.2f} % (N = {bs * 20}), slow parts {mp[bl][5]:.2f} % "
+          f"(N = {bl * 20}): {max(mp[bs][4], mp[bl][5]):.2f} % = {max(mp[bs][4], mp[bl][5]) / peaks_paper[name]:.2f}"
+          f" x the paper configuration's peak")
     return "\n".join(L)
 
 
@@ -673,12 +763,14 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
     for j, name in enumerate(names):
         T = [p * 20 * budgets[name].h * 1e3 for p in TRADEOFF_PERIODS]
         ax.plot(T, [abs(trade[name][p][0][2]) for p in TRADEOFF_PERIODS], "o-", color=f"C{j}", label=name)
-        ax.plot(T, [model[name][p][1] for p in TRADEOFF_PERIODS], "--", color=f"C{j}", alpha=0.7)
+        ax.plot(T, [model[name]["average"][p][1] for p in TRADEOFF_PERIODS], "--", color=f"C{j}", alpha=0.7)
+        ax.plot(T, [model[name]["predict"][p][1] for p in TRADEOFF_PERIODS], "-.", color=f"C{j}", alpha=0.7)
         ax.axhline(0.5 * peaks_paper[name], color=f"C{j}", lw=0.8, ls=":")
     ax.set_xlabel("window T [ms] (delay ~ T/2)")
     ax.set_ylabel("peak error [% stroke]")
     ax.set_ylim(0, None)
-    ax.set_title("window class: measured (o-), CRB model (--), target 0.5 x paper (:)", fontsize=9)
+    ax.set_title("peak vs window: window estimator (o-), CRB model average (--) / predict (-.),"
+                 " target 0.5 x paper (:)", fontsize=8)
     ax.legend(fontsize=7)
     ax = axes[-1, 1]
     dd = np.linspace(2.2e-3, 5.8e-3, 100)
@@ -718,20 +810,25 @@ def main(argv=None):
     t0 = time.time()
     log = lambda s: print(s, flush=True)  # noqa: E731
     log("budget runs (4 noise cases per run):")
-    budgets = budget_runs(a.runs, a.ssp_dir, a.stop_time, log)
+    lags = {"quasi-static, Table I": chain_lag(),
+            "quasi-static, tau_f = 0 (no prefilter)": chain_lag(tau_f=0.0),
+            "quasi-static, no comb (post_filter 0)": chain_lag(post_filter=0),
+            "exact RC, motional current, bias 2000 V (snap-up)": chain_lag(quasi_static=False, bias=2000.0),
+            "exact RC, motional current, bias 900 V (snap-down)": chain_lag(quasi_static=False, bias=900.0)}
+    budgets = budget_runs(a.runs, a.ssp_dir, a.stop_time, log, lags["quasi-static, Table I"][0])
+    lag = lags["quasi-static, Table I"][0]
     log("fixed-stroke runs:")
     fixed = [fixed_stroke_noise(level, a.ssp_dir) for level in FIXED_LEVELS]
     mid = fixed[len(fixed) // 2]
     hat, raw = paper_noise_synthetic(mid["C"], mid["Rs"])
-    lag = float(np.mean([rb.lag_hat for rb in budgets.values()])) - TRANSPORT
     synth = {"C": mid["C"], "Rs": mid["Rs"], "hat": hat, "raw": raw,
              "crb_d": crb_closed_form(mid["C"], mid["Rs"], 1000.0, 100.0, 0.3, 0.2e-6, 2 * lag + 1)[0],
              "crb20": crb_closed_form(mid["C"], mid["Rs"], 1000.0, 100.0, 0.3, 0.2e-6, 20)[0]}
     log("trade-off:")
     trade = {n: window_class_errors(rb) for n, rb in budgets.items()}
-    model = {n: tradeoff_model(rb) for n, rb in budgets.items()}
+    model = {n: {k: tradeoff_model(rb, kind=k) for k in ("average", "predict")} for n, rb in budgets.items()}
     peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
-    text = report(budgets, fixed, synth, trade, model, peaks)
+    text = report(budgets, fixed, synth, trade, model, peaks, lags)
     text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"
     with open(os.path.join(a.out, "budget.txt"), "w") as fh:
         fh.write(text)
