@@ -289,6 +289,8 @@ def lag_behind(est, ref, rate, mask):
     """Least-squares lag [samples] of ``est`` behind ``ref`` where ``mask``:
     est(t) ~ ref(t) - lag * rate(t) with ``rate`` the per-sample slope of ref."""
     r = rate[mask]
+    if not r.size:
+        return float("nan")        # no snap-through in the run
     return float(np.sum((ref[mask] - est[mask]) * r) / np.sum(r * r))
 
 
@@ -620,10 +622,13 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
         w(f"  peak of (d) at t = {rb.t[pk['both']]:.4f} s ({'snap-through' if snap[pk['both']] else 'slow part'}"
           f", |v| {abs(rb.vel[pk['both']]) * 1e3:.1f} mm/s): (a) there {e['none'][pk['both']]:+.2f} %, "
           f"noise part there {nb[pk['both']]:+.2f} %")
-        w(f"  peak of the noise part {abs(nb[kn]):.2f} % at t = {rb.t[kn]:.4f} s "
-          f"({'snap-through' if snap[kn] else 'slow part'}); over the snap-throughs only "
-          f"({snap.mean() * 100:.1f} % of the run): (d) peak {np.max(np.abs(e['both'][snap])):.2f} %, "
-          f"outside {np.max(np.abs(e['both'][rb.keep & ~snap])):.2f} %")
+        if snap.any():
+            w(f"  peak of the noise part {abs(nb[kn]):.2f} % at t = {rb.t[kn]:.4f} s "
+              f"({'snap-through' if snap[kn] else 'slow part'}); over the snap-throughs only "
+              f"({snap.mean() * 100:.1f} % of the run): (d) peak {np.max(np.abs(e['both'][snap])):.2f} %, "
+              f"(a) peak {np.max(np.abs(e['none'][snap])):.2f} %; outside them: (d) peak "
+              f"{np.max(np.abs(e['both'][rb.keep & ~snap])):.2f} %, (a) peak "
+              f"{np.max(np.abs(e['none'][rb.keep & ~snap])):.2f} %")
         w(f"  effective lag of the noise-free C_hat behind beta C at the snap-throughs (least squares, "
           f"transport included): {rb.lag_hat:.2f} samples = {rb.lag_hat * h * 1e3:.3f} ms "
           f"(C_raw {rb.lag_raw:.2f}); the chain's own: {rb.delay:.2f} samples")
@@ -713,6 +718,12 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
                          f"(RMS {model[name][kind][best][0]:.2f} %)")
         w(f"    {name:<14} " + "; ".join(parts) + f"; paper {peaks_paper[name]:.2f} %, target "
           f"{0.5 * peaks_paper[name]:.2f} %")
+    w("  predict class with the voltage phasor known (no voltage noise in the bound):")
+    for name in trade:
+        mk = model[name]["predict, voltage known"]
+        best = min(TRADEOFF_PERIODS, key=lambda p: mk[p][1])
+        w(f"    {name:<14} {mk[best][1]:.2f} % at N = {best * 20} (RMS {mk[best][0]:.2f} %) = "
+          f"{mk[best][1] / peaks_paper[name]:.2f} x the paper configuration's peak")
     w("  adaptive window (a long window in the slow parts, the best one in the snap-throughs):")
     w("  max(min_N snap peak, min_N slow peak) of the predict class, per run:")
     for name in trade:
@@ -827,6 +838,10 @@ def main(argv=None):
     log("trade-off:")
     trade = {n: window_class_errors(rb) for n, rb in budgets.items()}
     model = {n: {k: tradeoff_model(rb, kind=k) for k in ("average", "predict")} for n, rb in budgets.items()}
+    for n, rb in budgets.items():
+        # the bound without the voltage channel's noise (voltage phasor known, e.g. averaged
+        # over a long time or taken from the FPGA's command): only the ADC's quantization left
+        model[n]["predict, voltage known"] = tradeoff_model(rb, kind="predict", v_noise=0.0)
     peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
     text = report(budgets, fixed, synth, trade, model, peaks, lags)
     text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"
