@@ -142,3 +142,15 @@ def test_budget_of_a_short_run_splits_the_noise_by_channel():
     assert math.hypot(rms["current"], rms["voltage"]) == pytest.approx(rms["both"], rel=0.1)
     assert tab["noise-free (a)"][1] < tab["both (d) = Table IV"][1]
     assert rb.delay == pytest.approx(2 + 13.4, abs=0.3)
+
+
+def test_deasense_budget_writes_the_report_and_the_figure(tmp_path):
+    """The command of docs/ERROR_BUDGET.md on a 1 s run (one snap-through at 0.8 s)."""
+    from deasense.cli.commands import main
+    out = tmp_path / "budget"
+    assert main(["budget", "--stop-time", "1.0", "--runs", "Sine0p5Hz", "--out", str(out)]) == 0
+    text = (out / "budget.txt").read_text()
+    for needle in ("Sine0p5Hz (seed 2", "noise part of (d)", "Cramer-Rao bound", "Efficiency of the paper",
+                   "best of each class", "quadrature"):
+        assert needle in text
+    assert (out / "budget.png").stat().st_size > 50_000

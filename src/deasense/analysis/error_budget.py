@@ -516,16 +516,27 @@ def shift_int(x, k):
     return np.concatenate([np.full(k, np.nan), x[:-k]])
 
 
+def _peak(e, mask):
+    """max |e| over mask; NaN for an empty mask (a run without snap-throughs)."""
+    return float(np.max(np.abs(e[mask]))) if mask.any() else float("nan")
+
+
 def class_weights(n, kind, transport=TRANSPORT):
     """FIR weights over the ages transport .. transport + n - 1 samples of a causal estimate
     from a window of n samples: ``"average"`` the boxcar (mean age transport + (n-1)/2),
     ``"predict"`` the least-squares line through the window evaluated now (age 0: the
-    window's estimate extrapolated over its own lag and the transport; exact for a ramp)."""
+    window's estimate extrapolated over its own lag and the transport; exact for a ramp),
+    ``"predict2"`` the least-squares parabola evaluated now (exact for a constant
+    acceleration, noisier)."""
     age = transport + np.arange(n, dtype=float)
     if kind == "average":
         return age, np.full(n, 1.0 / n)
     if kind == "predict":
         A = np.vstack([np.ones(n), -age]).T
+        return age, np.linalg.pinv(A)[0]
+    if kind == "predict2":
+        x = -age / n               # scaled: the Vandermonde stays well conditioned
+        A = np.vstack([np.ones(n), x, x * x]).T
         return age, np.linalg.pinv(A)[0]
     raise ValueError(f"unknown estimator class {kind!r}")
 
@@ -539,8 +550,8 @@ def tradeoff_model(rb: RunBudget, periods=TRADEOFF_PERIODS, kind="average", v_no
     the noise std is CRB(N) for the boxcar and sqrt(n sum w^2) CRB(N) in general.
 
     Returns {periods: (rms, mean peak over realisations, delay-only peak, noise std at
-    mid-stroke, mean peak over the snap-throughs only, mean peak outside them)} in % of the
-    stroke range."""
+    mid-stroke, mean peak over the snap-throughs only, mean peak outside them, RMS of the
+    noise std over the run)} in % of the stroke range."""
     M = int(round(1.0 / (rb.f_e * rb.h)))
     sv = effective_noise(v_noise, -3000.0, 3000.0, adc_bits)
     si = effective_noise(i_noise, -200e-6, 200e-6, adc_bits)
@@ -565,10 +576,11 @@ def tradeoff_model(rb: RunBudget, periods=TRADEOFF_PERIODS, kind="average", v_no
             e = e_delay + sd1 * gain * g
             peaks.append(np.max(np.abs(e[rb.keep])))
             rmss.append(np.sqrt(np.mean(e[rb.keep] ** 2)))
-            snaps.append(np.max(np.abs(e[rb.snap])))
-            slows.append(np.max(np.abs(e[slow])))
+            snaps.append(_peak(e, rb.snap))
+            slows.append(_peak(e, slow))
         out[p] = (float(np.mean(rmss)), float(np.mean(peaks)), float(np.max(np.abs(e_delay[rb.keep]))),
-                  float(sd1[mid] * gain), float(np.mean(snaps)), float(np.mean(slows)))
+                  float(sd1[mid] * gain), float(np.mean(snaps)), float(np.mean(slows)),
+                  float(np.sqrt(np.mean((sd1[rb.keep] * gain) ** 2))))
     return out
 
 
@@ -691,28 +703,31 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
     w("stroke over the last N samples (after the 2 samples of transport) plus noise at the")
     w("Cramer-Rao level for the local C, Rs, d: class 'average' (boxcar, delay ~ N/2) and class")
     w("'predict' (least-squares line through the window, extrapolated to now: no lag on a ramp,")
-    w("noise x sqrt(n sum w^2) ~ 2); peak = mean of 3 noise realisations, RMS, and the delay-only")
+    w("noise x sqrt(n sum w^2) ~ 2; 'predict2' the same with a parabola, best line only);")
+    w("peak = mean of 3 noise realisations, RMS, and the delay-only")
     w("peak (no noise).  'window est.': the efficient window estimator itself (least-squares")
     w("phasors with offset and trend on both channels, oracle cone map) on the run's measured")
-    w("samples (shipped seeds): noisy peak / noise-free peak.  All in %.")
+    w("samples (shipped seeds): noisy peak, noise-free peak, RMS of the noise (noisy - noise-free),")
+    w("and the bound's noise RMS for the same window without the trend nuisance.  All in %.")
     for name in trade:
         w(f"  {name}: paper configuration peak {peaks_paper[name]:.2f} %, RMS "
           f"{figures(budgets[name].err['both'], budgets[name].keep)[1]:.2f} %; target peak "
           f"{0.5 * peaks_paper[name]:.2f} %")
         w(f"    {'':>13} | {'average':<33} | {'predict':<33} | window estimator")
         w(f"    {'N':>5}{'T [ms]':>8} | {'peak':>6}{'RMS':>6}{'delay':>7}{'snap':>7}{'slow':>7} | "
-          f"{'peak':>6}{'RMS':>6}{'delay':>7}{'snap':>7}{'slow':>7} | {'peak':>7}{'nf-pk':>7}{'noise':>7}")
+          f"{'peak':>6}{'RMS':>6}{'delay':>7}{'snap':>7}{'slow':>7} | {'peak':>7}{'nf-pk':>7}{'noise':>7}{'CRB':>7}")
         for p in TRADEOFF_PERIODS:
             n = p * 20
-            ra, pa, da, _, sa, la = model[name]["average"][p]
-            rp, pp, dp, _, sp, lp = model[name]["predict"][p]
+            ra, pa, da, _, sa, la, na = model[name]["average"][p]
+            rp, pp, dp, _, sp, lp, _ = model[name]["predict"][p]
             (_, _, pk, _), (_, _, pk0, _), nr = trade[name][p]
             w(f"    {n:>5}{n * h * 1e3:>8.2f} | {pa:>6.2f}{ra:>6.2f}{da:>7.2f}{sa:>7.2f}{la:>7.2f} | "
-              f"{pp:>6.2f}{rp:>6.2f}{dp:>7.2f}{sp:>7.2f}{lp:>7.2f} | {abs(pk):>7.2f}{abs(pk0):>7.2f}{nr:>7.2f}")
+              f"{pp:>6.2f}{rp:>6.2f}{dp:>7.2f}{sp:>7.2f}{lp:>7.2f} | {abs(pk):>7.2f}{abs(pk0):>7.2f}{nr:>7.2f}"
+              f"{na:>7.2f}")
     w("  best of each class (model):")
     for name in trade:
         parts = []
-        for kind in ("average", "predict"):
+        for kind in ("average", "predict", "predict2"):
             best = min(TRADEOFF_PERIODS, key=lambda p: model[name][kind][p][1])
             parts.append(f"{kind} {model[name][kind][best][1]:.2f} % at N = {best * 20} "
                          f"(RMS {model[name][kind][best][0]:.2f} %)")
@@ -724,15 +739,18 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
         best = min(TRADEOFF_PERIODS, key=lambda p: mk[p][1])
         w(f"    {name:<14} {mk[best][1]:.2f} % at N = {best * 20} (RMS {mk[best][0]:.2f} %) = "
           f"{mk[best][1] / peaks_paper[name]:.2f} x the paper configuration's peak")
-    w("  adaptive window (a long window in the slow parts, the best one in the snap-throughs):")
-    w("  max(min_N snap peak, min_N slow peak) of the predict class, per run:")
+    w("  the snap-throughs alone (|v| > 20 mm/s; an estimator free to average longer in the slow parts")
+    w("  is bound by them): min over N of the snap-through peak, per class, and the ratio to the")
+    w("  paper configuration's peak:")
+    kinds = ("average", "predict", "predict2", "predict, voltage known", "predict2, voltage known")
+    w(f"    {'':<14}" + "".join(f"{k:>25}" for k in kinds))
     for name in trade:
-        mp = model[name]["predict"]
-        bs = min(TRADEOFF_PERIODS, key=lambda p: mp[p][4])
-        bl = min(TRADEOFF_PERIODS, key=lambda p: mp[p][5])
-        w(f"    {name:<14} snap-throughs {mp[bs][4]:.2f} % (N = {bs * 20}), slow parts {mp[bl][5]:.2f} % "
-          f"(N = {bl * 20}): {max(mp[bs][4], mp[bl][5]):.2f} % = {max(mp[bs][4], mp[bl][5]) / peaks_paper[name]:.2f}"
-          f" x the paper configuration's peak")
+        cells = []
+        for kind in kinds:
+            mk = model[name][kind]
+            best = min(TRADEOFF_PERIODS, key=lambda p: mk[p][4])
+            cells.append(f"{mk[best][4]:.2f} % ({mk[best][4] / peaks_paper[name]:.2f}x) N={best * 20}")
+        w(f"    {name:<14}" + "".join(f"{c:>25}" for c in cells))
     return "\n".join(L)
 
 
@@ -752,6 +770,8 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
         _, _, pk, k = figures(rb.err["both"], rb.keep)
         ax.axvline(t[k], color="C3", lw=0.8, ls=":")
         ax.set_xlim(t[0] + SETTLE_TIME, t[-1])
+        lim = 1.1 * np.max(np.abs(rb.err["both"][rb.keep]))
+        ax.set_ylim(-lim, lim)
         ax.set_ylabel("error [% stroke]")
         ax.set_title(f"{name}: peak {abs(pk):.2f} % at t = {t[k]:.3f} s (dotted)", fontsize=9)
         if row == 0:
@@ -777,17 +797,26 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
         ax.plot(T, [model[name]["average"][p][1] for p in TRADEOFF_PERIODS], "--", color=f"C{j}", alpha=0.7)
         ax.plot(T, [model[name]["predict"][p][1] for p in TRADEOFF_PERIODS], "-.", color=f"C{j}", alpha=0.7)
         ax.axhline(0.5 * peaks_paper[name], color=f"C{j}", lw=0.8, ls=":")
-    ax.set_xlabel("window T [ms] (delay ~ T/2)")
+    ax.set_xlabel("window T [ms] (delay ~ T/2 for the average class)")
     ax.set_ylabel("peak error [% stroke]")
-    ax.set_ylim(0, None)
+    ax.set_xlim(0, 12.5)
+    ax.set_ylim(0, 6)
     ax.set_title("peak vs window: window estimator (o-), CRB model average (--) / predict (-.),"
                  " target 0.5 x paper (:)", fontsize=8)
     ax.legend(fontsize=7)
     ax = axes[-1, 1]
     dd = np.linspace(2.2e-3, 5.8e-3, 100)
     rb = budgets[names[0]]
-    order = np.argsort(rb.d)
-    Rs_of_d = np.interp(dd, rb.d[order], rb.Rs[order])
+    # Rs along the stroke: the median over 0.1 mm bins of the run (Rs is hysteretic in d)
+    edges = np.arange(2.2e-3, 5.9e-3, 1e-4)
+    idx = np.digitize(rb.d, edges)
+    cen, med = [], []
+    for b in range(1, edges.size):
+        sel = idx == b
+        if sel.any():
+            cen.append(0.5 * (edges[b - 1] + edges[b]))
+            med.append(np.median(rb.Rs[sel]))
+    Rs_of_d = np.interp(dd, cen, med)
     C0 = float(np.median(rb.C / (1.0 + (rb.d / CONE_WIDTH) ** 2)))
     Cd = C0 * (1 + (dd / CONE_WIDTH) ** 2)
     sv = effective_noise(0.3, -3000.0, 3000.0, 16)
@@ -807,16 +836,34 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
     plt.close(fig)
 
 
+def _arguments(ap):
+    ap.add_argument("--ssp-dir", default="ssp", help="folder of the packed .ssp files (default ssp/)")
+    ap.add_argument("--out", default=os.path.join("results", "budget"),
+                    help="folder of budget.txt and budget.png (default results/budget/)")
+    ap.add_argument("--stop-time", type=float, default=None,
+                    help="shorten every validation run (default: the full runs)")
+    ap.add_argument("--runs", nargs="*", default=list(VALIDATION), choices=list(VALIDATION),
+                    help="validation runs (default: all four)")
+
+
+def add_parser(sub):
+    """The ``deasense budget`` subcommand (same options as ``python -m``)."""
+    b = sub.add_parser("budget", help="error budget of the paper configuration and the Cramer-Rao "
+                                      "bound of C_hat (docs/ERROR_BUDGET.md); results in <out>/")
+    _arguments(b)
+    b.set_defaults(func=lambda args: run_budget(args) or 0)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m deasense.analysis.error_budget",
                                  description="error budget of the paper configuration and the "
                                              "Cramer-Rao bound of C_hat (issue 16)")
-    ap.add_argument("--ssp-dir", default="ssp")
-    ap.add_argument("--out", default=os.path.join("results", "budget"))
-    ap.add_argument("--stop-time", type=float, default=None,
-                    help="shorten every validation run (default: the full runs)")
-    ap.add_argument("--runs", nargs="*", default=list(VALIDATION))
-    a = ap.parse_args(argv)
+    _arguments(ap)
+    run_budget(ap.parse_args(argv))
+
+
+def run_budget(a):
+    """Runs everything and writes <out>/budget.txt and <out>/budget.png."""
     os.makedirs(a.out, exist_ok=True)
     t0 = time.time()
     log = lambda s: print(s, flush=True)  # noqa: E731
@@ -837,11 +884,13 @@ def main(argv=None):
              "crb20": crb_closed_form(mid["C"], mid["Rs"], 1000.0, 100.0, 0.3, 0.2e-6, 20)[0]}
     log("trade-off:")
     trade = {n: window_class_errors(rb) for n, rb in budgets.items()}
-    model = {n: {k: tradeoff_model(rb, kind=k) for k in ("average", "predict")} for n, rb in budgets.items()}
+    model = {n: {k: tradeoff_model(rb, kind=k) for k in ("average", "predict", "predict2")}
+             for n, rb in budgets.items()}
     for n, rb in budgets.items():
         # the bound without the voltage channel's noise (voltage phasor known, e.g. averaged
         # over a long time or taken from the FPGA's command): only the ADC's quantization left
         model[n]["predict, voltage known"] = tradeoff_model(rb, kind="predict", v_noise=0.0)
+        model[n]["predict2, voltage known"] = tradeoff_model(rb, kind="predict2", v_noise=0.0)
     peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
     text = report(budgets, fixed, synth, trade, model, peaks, lags)
     text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"

@@ -615,6 +615,8 @@ def main(argv=None):
     p.set_defaults(func=cmd_plot)
     from .reproduce import add_parser as add_reproduce
     add_reproduce(sub)
+    from ..analysis.error_budget import add_parser as add_budget
+    add_budget(sub)
     args = ap.parse_args(argv)
     args.argv = argv
     try:
