@@ -821,9 +821,11 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
     Cd = C0 * (1 + (dd / CONE_WIDTH) ** 2)
     sv = effective_noise(0.3, -3000.0, 3000.0, 16)
     si = effective_noise(0.2e-6, -200e-6, 200e-6, 16)
-    for n, ls in ((20, "-"), (80, "--")):
+    n_d = 2.0 * rb.filter_lag + 1.0
+    for n, ls, lab in ((20, "-", "N = 20 (1 ms)"), (n_d, ":", f"N = {n_d:.1f} (the paper's delay)"),
+                       (80, "--", "N = 80 (4 ms)")):
         rel = crb_closed_form(Cd, Rs_of_d, 1000.0, 100.0, sv, si, n)[0]
-        ax.plot(dd * 1e3, rel * stroke_sensitivity(dd) * 1e6, ls, color="C0", label=f"CRB stroke std, N = {n}")
+        ax.plot(dd * 1e3, rel * stroke_sensitivity(dd) * 1e6, ls, color="C0", label=f"CRB stroke std, {lab}")
     ax.plot([f["d"] * 1e3 for f in fixed], [f["rel_hat"] * stroke_sensitivity(f["d"]) * 1e6 for f in fixed],
             "s", color="C3", label="paper estimator (fixed stroke)")
     ax.set_xlabel("stroke d [mm]")
