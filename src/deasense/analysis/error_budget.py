@@ -481,6 +481,26 @@ def chain_lag(rate=12.0, C0=1.4e-10, Rs=1.3e6, f_e=1000.0, T_s=50e-6, amplitude=
             float(np.std(cr[k] / Ct[k]) * 100.0))
 
 
+#: Variants of the Table I estimator for :func:`tuning_family` (estimator parameters).
+TUNINGS = ({}, {"mu": 0.5}, {"mu": 0.8}, {"mu": 0.9}, {"mu": 0.95}, {"tau_f": 0.0},
+           {"tau_f": 500e-6}, {"post_filter": 0})
+
+
+def tuning_family(C, Rs, tunings=TUNINGS):
+    """The RLS memory and the filters as knobs: for each variant of the Table I estimator its
+    filter lag (:func:`chain_lag`, without transport), its C_hat and C_raw noise on an ideal RC
+    (:func:`paper_noise_synthetic`) and the bound at the window of the same delay.  Returns
+    [(label, lag, rel std C_hat, rel std C_raw, CRB(2 lag + 1), efficiency)]."""
+    rows = []
+    for kw in tunings:
+        lag = chain_lag(C0=C, Rs=Rs, **kw)[0]
+        hat, raw = paper_noise_synthetic(C, Rs, **kw)
+        b = crb_closed_form(C, Rs, 1000.0, 100.0, 0.3, 0.2e-6, 2.0 * lag + 1.0)[0]
+        label = ", ".join(f"{k} {v:g}" for k, v in kw.items()) or "Table I (mu 0.7, tau_f 250 us, comb)"
+        rows.append((label, lag, hat, raw, float(b), float((b / hat) ** 2)))
+    return rows
+
+
 # ============================================================================ trade-off
 def window_class_errors(rb: RunBudget, periods=TRADEOFF_PERIODS, trend=1):
     """The efficient window estimator with the oracle (cone) map on the run's measured
@@ -601,7 +621,7 @@ def delay_stages(rb: RunBudget, tau_f=250e-6, mu=0.7, M=None):
             "comb (29), (M-1)/2": 0.5 * (M - 1)}
 
 
-def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
+def report(budgets, fixed, synth, trade, model, peaks_paper, lags, tuning, h=50e-6):
     L = []
     w = L.append
     w("Error budget of the paper configuration (Table I estimator, shipped calibration and seeds,")
@@ -698,6 +718,11 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, h=50e-6):
     w(f"  synthetic ideal RC (C {synth['C'] * 1e12:.0f} pF, Rs {synth['Rs'] * 1e-6:.2f} MOhm, no ADC): "
       f"C_hat {synth['hat'] * 100:.3f} %, C_raw {synth['raw'] * 100:.3f} %, CRB(N_d) "
       f"{synth['crb_d'] * 100:.3f} %, CRB(20) {synth['crb20'] * 100:.3f} %")
+    w("")
+    w("The knobs of the paper's estimator (RLS memory mu, prefilter tau_f, comb) on the same ideal RC:")
+    w(f"  {'variant':<40}{'lag':>7}{'C_hat':>9}{'C_raw':>9}{'CRB(2lag+1)':>13}{'eff.':>7}")
+    for label, lg, hat, raw, b, eff in tuning:
+        w(f"  {label:<40}{lg:>7.2f}{hat * 100:>8.3f}%{raw * 100:>8.3f}%{b * 100:>12.3f}%{eff:>7.2f}")
     w("")
     w("Delay/noise trade-off. Model (the bound's view): the estimate is a causal FIR of the TRUE")
     w("stroke over the last N samples (after the 2 samples of transport) plus noise at the")
@@ -894,7 +919,8 @@ def run_budget(a):
         model[n]["predict, voltage known"] = tradeoff_model(rb, kind="predict", v_noise=0.0)
         model[n]["predict2, voltage known"] = tradeoff_model(rb, kind="predict2", v_noise=0.0)
     peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
-    text = report(budgets, fixed, synth, trade, model, peaks, lags)
+    tuning = tuning_family(mid["C"], mid["Rs"])
+    text = report(budgets, fixed, synth, trade, model, peaks, lags, tuning)
     text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"
     with open(os.path.join(a.out, "budget.txt"), "w") as fh:
         fh.write(text)
