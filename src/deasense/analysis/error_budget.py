@@ -622,6 +622,7 @@ def delay_stages(rb: RunBudget, tau_f=250e-6, mu=0.7, M=None):
 
 
 def report(budgets, fixed, synth, trade, model, peaks_paper, lags, tuning, h=50e-6):
+    """The text of results/budget/budget.txt from the pieces :func:`run_budget` measured."""
     L = []
     w = L.append
     w("Error budget of the paper configuration (Table I estimator, shipped calibration and seeds,")
@@ -780,6 +781,7 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, tuning, h=50e
 
 
 def plot(budgets, trade, model, peaks_paper, fixed, path):
+    """results/budget/budget.png: each run's errors and its peak, the trade-off, the noise floor."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -882,6 +884,7 @@ def add_parser(sub):
 
 
 def main(argv=None):
+    """``python -m deasense.analysis.error_budget``: see :func:`run_budget`."""
     ap = argparse.ArgumentParser(prog="python -m deasense.analysis.error_budget",
                                  description="error budget of the paper configuration and the "
                                              "Cramer-Rao bound of C_hat (issue 16)")
