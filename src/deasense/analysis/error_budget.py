@@ -34,11 +34,13 @@ gives the numbers and the reading):
 4. **The paper estimator's efficiency**: the C_hat noise of the Table I estimator at a fixed
    stroke (constant-voltage runs; noise = noisy minus noise-free run, so the creep of the
    membrane does not count) against the bound for the window of the same delay.
-5. **The delay/noise trade-off** of the class "causal estimate from a window of T": the
-   efficient estimator of that class (:func:`sliding_phasor_capacitance`, the least-squares
-   phasors of both channels over the last N samples, with offsets and trends, and the exact
-   cone map: an oracle calibration) on the runs' own measured samples, for N = 1 .. 10
-   sensing periods, beside a model from the bound (delay of a boxcar + CRB noise).
+5. **The delay/noise trade-off**: a model from the bound (:func:`tradeoff_model`: a causal FIR
+   of the true stroke over the last N samples, averaging or extrapolating by a line or a
+   parabola, plus noise at the Cramer-Rao level) for N = 1 .. 20 sensing periods, over whole
+   runs and over the snap-throughs alone; beside it the efficient window estimator itself
+   (:func:`sliding_phasor_capacitance`, the least-squares phasors of both channels over the last
+   N samples with offsets and trends, and the exact cone map: an oracle calibration) on the
+   runs' own measured samples.
 
 Numbers: model 2's C_hat is beta C with beta = (w_e T_s / 2) / tan(w_e T_s / 2) = 0.99176 at
 1 kHz / 20 kHz on continuous data (docs/ARCHITECTURE.md); the calibration absorbs it, so
