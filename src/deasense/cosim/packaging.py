@@ -116,8 +116,16 @@ def pack(name: str, fmu_dir: Path, ssp_dir: Path, archive_name: str | None = Non
 
 
 def pack_all(fmu_dir: Path, ssp_dir: Path) -> list[Path]:
-    """Pack every experiment's .ssp (and the default DEASelfSensing.ssp); returns the paths."""
+    """Pack every experiment's .ssp (and the default DEASelfSensing.ssp), copy ssp/src/best.ssv
+    to ssp/Best.ssv; returns the paths."""
     out = [pack(name, fmu_dir, ssp_dir) for name in EXPERIMENTS]
     out.append(pack(DEFAULT, fmu_dir, ssp_dir, archive_name=DEFAULT_SSP))
     out += [pack(name, fmu_dir, ssp_dir) for name in CLOSED_LOOP]
+    best = source_dir(ssp_dir) / "best.ssv"
+    if best.exists():
+        # issue 16: the best configuration (estimator.* only, its own calibration), to apply on
+        # top of any validation .ssp; written by `python -m deasense.analysis.best --write`
+        target = Path(ssp_dir) / "Best.ssv"
+        target.write_bytes(best.read_bytes())
+        out.append(target)
     return out

@@ -8,7 +8,8 @@ Per sample (v_k, i_k):
    (:mod:`deasense.rls`);
 3. extraction of C, R_s (, R_l) from theta (14) -> ``C_raw``;
 4. post filter of the capacitance: comb (29) or notch (28) -> ``C_hat``;
-5. calibration polynomial -> ``d_hat`` (:mod:`deasense.calibration`).
+5. calibration map -> ``d_hat`` (:mod:`deasense.calibration`): the paper's cubic polynomial
+   or (``calib_map`` = 1, issue 16) the physics map of the cone.
 
 Around them: the step must start where the last one ended (time discipline,
 :func:`deasense.core.params.time_tolerance`), and the excitation monitor
@@ -42,7 +43,7 @@ from __future__ import annotations
 import math
 from math import fsum
 
-from .calibration import polynomial
+from .calibration import MAPS, physics_map, polynomial, stroke
 from ..errors import ParameterError, StepError
 from .filters import FractionalComb, comb_length, comb_ratio, is_integer_ratio, notch_coefficients
 from .models import C_MAX, MODELS, N_PARAMS, R_SCALE, RL_MAX, capacitance_gain, theta_of
@@ -81,6 +82,10 @@ class SelfSensingEstimatorCore(CoreBase):
         Param("calib_a1", 0.0, "m", "calibration polynomial, coefficient of x"),
         Param("calib_a2", 0.0, "m", "calibration polynomial, coefficient of x^2"),
         Param("calib_a3", 0.0, "m", "calibration polynomial, coefficient of x^3"),
+        Param("calib_map", 0, "", "calibration map: 0 the paper's cubic in x = C_hat/c_ref - 1; "
+              "1 the physics map of the cone, d_hat = a0 + a1 s + a2 s^2 + a3 s^3 with "
+              "s = sqrt(max(C_hat/c_ref - 1, 0)) (c_ref then the fitted flat-membrane capacitance; "
+              "issue 16, docs/BEST.md)", 0, 1, integer=True, choices=MAPS),
         Param("rls_form", FORM_BOUNDED, "", "RLS form: 0 plain eq. (12); 1 bounded covariance "
               "(trace(P)/n <= p_max; identical to (12) under excitation, finite without it)",
               0, 1, integer=True, choices=FORMS),
@@ -121,7 +126,7 @@ class SelfSensingEstimatorCore(CoreBase):
                "(not estimated)"),
         Signal("Rl_hat", "Ohm", "leakage resistance estimate (model 1), capped at 1e15; 0.0 for "
                "models 2 to 5 (not estimated, R_l = infinity assumed)"),
-        Signal("d_hat", "m", "stroke from C_hat by the calibration polynomial"),
+        Signal("d_hat", "m", "stroke from C_hat by the calibration map (calib_map: the polynomial or the physics map)"),
         Signal("residual", "V", "a-priori prediction error y' - phi'^T theta_{k-1} of the filtered "
                "regression (0 before the first update)"),
         Signal("rls_resets", "", "number of RLS covariance resets: updates discarded because they "
@@ -164,8 +169,8 @@ class SelfSensingEstimatorCore(CoreBase):
         self.C_hat = self.C_raw = p["C_init"]
         self.Rs_hat = p["Rs_init"] if model in (1, 2, 5) else 0.0
         self.Rl_hat = p["Rl_init"] if model == 1 else 0.0
-        self.d_hat = polynomial(p["C_init"], p["c_ref"], p["calib_a0"], p["calib_a1"],
-                                p["calib_a2"], p["calib_a3"])
+        self.d_hat = stroke(p["C_init"], p["c_ref"], p["calib_a0"], p["calib_a1"],
+                            p["calib_a2"], p["calib_a3"], p["calib_map"])
         self.residual = 0.0
         self.rls_resets = 0
         self.excited = 1.0
@@ -264,6 +269,7 @@ def _fractional_comb(core, p, kernel, m):
     use = p["post_filter"] == 1
     fc = FractionalComb(m, p["C_init"])
     cref, a0, a1, a2, a3 = p["c_ref"], p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]
+    dmap = physics_map if p["calib_map"] == 1 else polynomial
     first = [1]
 
     def step(t, h, v, i):
@@ -274,7 +280,7 @@ def _fractional_comb(core, p, kernel, m):
         if use:
             ch = fc.step(core.C_raw)
             core.C_hat = ch
-            core.d_hat = polynomial(ch, cref, a0, a1, a2, a3)
+            core.d_hat = dmap(ch, cref, a0, a1, a2, a3)
 
     def get():
         st = kget()
@@ -312,6 +318,7 @@ def _common(p, M):
                 p_max=p["p_max"], kC=kC, den_min=kC / C_MAX, pf=p["post_filter"],
                 notch=notch, icref=1.0 / p["c_ref"],
                 calib=(p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]),
+                cmap=p["calib_map"],
                 theta=theta_of(p["model"], p["C_init"], p["Rs_init"], p["Rl_init"], Ts, p["f_e"]),
                 tol2=tol * tol, rt2=TIME_TOL_TIME * TIME_TOL_TIME, e_min=e_min,
                 nclip=p["clip_run"] - 1 if p["clip_run"] > 0 else NO_CLIP)
@@ -335,8 +342,8 @@ def _notch_rest(notch, x0):
 def _post_filter(core, c, M, x0):
     """The tail every kernel shares: post filter of C_raw -> C_hat (comb (29), M taps, with an
     exact re-summation once per period so the running sum cannot drift; notch (28); or none),
-    then the calibration polynomial -> d_hat.  Arithmetic as filters.Comb / filters.Notch and
-    calibration.polynomial (bit-identical).
+    then the calibration map -> d_hat.  Arithmetic as filters.Comb / filters.Notch and
+    calibration.polynomial / calibration.physics_map (bit-identical).
 
     Returns ``post(C)`` (one call per sample, it sets ``C_raw``, ``C_hat`` and ``d_hat`` on
     the core), ``rest(x)`` (the filter at rest at x, after a hold), and the filter's part of
@@ -382,6 +389,43 @@ def _post_filter(core, c, M, x0):
             core.C_hat = C
             core.C_raw = C
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
+    if c["cmap"] == 1:
+        # the physics map (calibration.physics_map): same filters, s = sqrt(max(x, 0)) for x;
+        # separate closures so that the paper's path stays exactly as it was
+        sqrt = math.sqrt
+        if pf == 1:
+            def post(C):
+                nonlocal j, sc
+                sc += C - ring[j]
+                ring[j] = C
+                j += 1
+                if j == M:
+                    j = 0
+                    sc = fsum(ring)
+                Ch = sc * invM
+                x = Ch * icref - 1.0
+                x = sqrt(x) if x > 0.0 else 0.0
+                core.C_hat = Ch
+                core.C_raw = C
+                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
+        elif pf == 2:
+            def post(C):
+                nonlocal s1, s2
+                Ch = nb0 * C + s1
+                s1 = nb1 * C - na1 * Ch + s2
+                s2 = nb2 * C - na2 * Ch
+                x = Ch * icref - 1.0
+                x = sqrt(x) if x > 0.0 else 0.0
+                core.C_hat = Ch
+                core.C_raw = C
+                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
+        else:
+            def post(C):
+                x = C * icref - 1.0
+                x = sqrt(x) if x > 0.0 else 0.0
+                core.C_hat = C
+                core.C_raw = C
+                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
 
     def rest(x):
         nonlocal j, sc, s1, s2

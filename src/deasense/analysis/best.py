@@ -1,0 +1,176 @@
+"""The project's best self-sensing configuration (issue 16) and its own calibration.
+
+``CONFIG`` holds the estimator options of the best configuration found (docs/BEST.md: the
+options measured, the tuning, what bounds the result).  Its calibration is fitted on the
+calibration run only (``ssp/Calibration.ssp`` run with ``CONFIG``), never on a validation
+run, and the whole set is written as ``estimator.*`` parameters to ``ssp/src/best.ssv``
+(committed; ``python build_fmus.py`` copies it to ``ssp/Best.ssv``), which applies on top
+of every validation ``.ssp``::
+
+    python -m deasense.analysis.best --write        # or: deasense calibrate --config best
+    deasense run ssp/SquareWave.ssp --parameter-set ssp/Best.ssv
+    deasense table --config best                     # Table IV of both configurations
+
+The file carries a fingerprint of what the fit depends on (the calibration run, the cores
+the FMUs carry, ``CONFIG``); :func:`best_state` says whether the shipped file is current.
+
+:func:`calibrated_point` is a point function for :func:`deasense.cosim.sweep.run_sweep`
+that tunes honestly: each point first runs the calibration run with the point's estimator
+parameters, fits the map that point's ``estimator.calib_map`` selects, then runs the
+validation ``.ssp`` of the sweep with that calibration.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+#: The best configuration: the paper's Table I estimator (stated explicitly, so that the
+#: file says what it runs) with the physics calibration map.  docs/BEST.md has the
+#: comparison behind this choice.
+CONFIG = {
+    "estimator.model": 2,
+    "estimator.mu": 0.7,
+    "estimator.tau_f": 250e-6,
+    "estimator.f_e": 1000.0,
+    "estimator.post_filter": 1,
+    "estimator.calib_map": 1,
+}
+
+#: The parameters a calibration fit writes.
+CALIBRATION_KEYS = ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")
+
+
+def _paths():
+    from ..cli.commands import SSP_DIR
+    return SSP_DIR / "src" / "best.ssv", SSP_DIR / "Best.ssv", SSP_DIR / "Calibration.ssp"
+
+
+def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores",
+                        stop_time=None) -> tuple[dict, dict]:
+    """Run the calibration experiment with ``config`` (``component.variable`` values) and fit
+    the map its ``estimator.calib_map`` selects to (C_hat, d) after the settling time.
+    Returns (``{"estimator.c_ref": ..., "estimator.calib_a0": ...}``, summary)."""
+    from .accuracy import SETTLE_TIME
+    from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
+    if calibration_ssp is None:
+        calibration_ssp = _paths()[2]
+    params = {k: v for k, v in config.items()}
+    if master == "cores":
+        from ..cosim.system import run_system
+        result = run_system(calibration_ssp, parameters=params, stop_time=stop_time)
+    else:
+        from ..cosim.runner import run_ssp
+        result = run_ssp(calibration_ssp, parameters=params, stop_time=stop_time)
+    keep = result.time >= result.time[0] + SETTLE_TIME
+    c_hat, d = result["estimator.C_hat"][keep], result["plant.d"][keep]
+    cmap = int(config.get("estimator.calib_map", 0))
+    fit = fit_physics_map(c_hat, d) if cmap == 1 else fit_calibration(c_hat, d)
+    resid = calibration_map(fit)(c_hat) - d
+    summary = {"samples": int(c_hat.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
+               "max_um": float(np.max(np.abs(resid)) * 1e6)}
+    return {f"estimator.{k}": float(fit[k]) for k in CALIBRATION_KEYS}, summary
+
+
+def config_digest(config: dict = CONFIG) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def fingerprint(config: dict = CONFIG) -> str:
+    """What the shipped calibration of ``config`` depends on: the calibration run and the
+    FMUs' cores (:func:`deasense.cli.commands.calibration_fingerprint`) and ``config``."""
+    from ..cli.commands import calibration_fingerprint
+    return f"{calibration_fingerprint()}-{config_digest(config)}"
+
+
+def best_parameters(config: dict = CONFIG, **kw) -> tuple[dict, dict]:
+    """``config`` with its own calibration: every ``estimator.*`` value of Best.ssv."""
+    calib, summary = fit_calibration_for(config, **kw)
+    return {**config, **calib}, summary
+
+
+def write_best(path=None, config: dict = CONFIG) -> tuple[Path, dict]:
+    """Fit the calibration of ``config`` on the calibration run and write the parameter set
+    (default ``ssp/src/best.ssv``); returns (path, values)."""
+    from ..core.estimator import SelfSensingEstimatorCore
+    from ..cosim import ssp as sspfile
+    src = _paths()[0] if path is None else Path(path)
+    values, summary = best_parameters(config)
+    specs = {f"estimator.{p.name}": p for p in SelfSensingEstimatorCore.PARAMETERS}
+    unknown = [k for k in values if k not in specs]
+    if unknown:
+        raise ValueError(f"the best configuration names unknown estimator parameters {unknown}")
+    text = sspfile.to_bytes(sspfile.parameter_set_element("Best", values, specs)).decode()
+    options = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in config.items())
+    header = (f"<!-- Written by `python -m deasense.analysis.best --write` (issue 16, docs/BEST.md): "
+              f"the project's best self-sensing configuration ({options}) with its own calibration, "
+              f"fitted on the Calibration run only ({summary['samples']} samples after the settling "
+              f"time; fit residual RMS {summary['rms_um']:.2f} um, max {summary['max_um']:.2f} um). "
+              f"Apply on top of any validation .ssp (ssp/Best.ssv, copied there by build_fmus.py). "
+              f"Do not edit by hand. fingerprint: {fingerprint(config)} -->\n")
+    text = text.replace("?>\n", "?>\n" + header, 1)
+    src.write_text(text)
+    return src, values
+
+
+def read_best(path=None) -> dict:
+    """The ``estimator.*`` values of the shipped best configuration (ssp/src/best.ssv)."""
+    from ..cosim import ssp as sspfile
+    return dict(sspfile.read_ssv(_paths()[0] if path is None else path))
+
+
+def best_state(path=None) -> str:
+    """'missing', 'stale' or 'current' (as :func:`deasense.cli.commands.calibration_state`)."""
+    src = _paths()[0] if path is None else Path(path)
+    if not src.exists():
+        return "missing"
+    m = re.search(r"fingerprint: ([\w-]+)", src.read_text())
+    return "current" if m and m.group(1) == fingerprint() else "stale"
+
+
+def calibrated_point(task: dict) -> dict:
+    """A :func:`deasense.cosim.sweep.run_sweep` point function: calibrate with the point's
+    parameters on the Calibration.ssp beside the sweep's .ssp, then run the sweep's .ssp with
+    that calibration.  Same record layout as :func:`deasense.cosim.sweep.run_point`."""
+    import time
+    from ..cosim.sweep import run_point
+    t = time.perf_counter()
+    params = dict(task["parameters"])
+    cal = Path(task["ssp"]).with_name("Calibration.ssp")
+    try:
+        calib, _ = fit_calibration_for({k: v for k, v in params.items() if k.startswith("estimator.")
+                                        or k.startswith("plant.")}, cal, master=task["master"])
+    except Exception as exc:      # recorded like run_point's errors
+        return {"status": "error", "error": f"calibration: {type(exc).__name__}: {exc}",
+                "wall_s": time.perf_counter() - t}
+    record = run_point(dict(task, parameters={**params, **calib}))
+    record["wall_s"] = time.perf_counter() - t
+    return record
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deasense.analysis.best", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--write", action="store_true", help="fit and write ssp/src/best.ssv")
+    ap.add_argument("--check", action="store_true", help="exit 1 unless the shipped file is current")
+    args = ap.parse_args(argv)
+    if args.write:
+        path, values = write_best()
+        print(f"wrote {path}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items()))
+        from ..cli.commands import FMU_DIR, SSP_DIR
+        from ..cosim.packaging import pack_all
+        pack_all(FMU_DIR, SSP_DIR)
+        print(f"repacked the SSPs; {SSP_DIR / 'Best.ssv'} is its copy")
+        return 0
+    state = best_state()
+    print(f"ssp/src/best.ssv is {state}")
+    return 0 if state == "current" or not args.check else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
