@@ -10,6 +10,10 @@ REV (e.g. ``main``, extracted with ``git archive`` into a temporary folder and
 imported beside this one), interleaved, and prints the ratio: the cost of a change
 (issue 13's time check and excitation monitor: measured 1.17-1.22x, +0.15-0.19 us on a
 loaded 2-core machine; 0.86 -> 1.03 us per sample).
+
+Issue 16: the best configuration (ssp/src/best.ssv, the estimator parameters of
+ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the
+ratio best / paper is printed with the 3 us budget of the issue.
 """
 from __future__ import annotations
 
@@ -27,6 +31,21 @@ sys.path.insert(0, HERE)
 from common import bare_loop, best_of, report  # noqa: E402
 
 TARGET_US = 1.5
+BEST_BUDGET_US = 3.0
+
+
+def best_parameters():
+    """Estimator keyword arguments of the shipped best configuration (ssp/src/best.ssv)."""
+    from xml.etree import ElementTree as ET
+    path = os.path.join(HERE, "..", "ssp", "src", "best.ssv")
+    ns = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
+    out = {}
+    for par in ET.parse(path).getroot().iter(f"{ns}Parameter"):
+        (val,) = list(par)
+        kind = val.tag.replace(ns, "")
+        x = val.get("value")
+        out[par.get("name").split(".", 1)[1]] = int(x) if kind == "Integer" else float(x)
+    return out
 
 
 def load_core(src_root):
@@ -65,13 +84,15 @@ def main(n: int = 20000, against: str | None = None) -> float:
     t = [k * Ts for k in range(n)]
     with tempfile.TemporaryDirectory() as tmp:
         classes = {"this": load_core(SRC)}
+        configs = {"this": {}, "best": best_parameters()}
+        classes["best"] = classes["this"]
         if against:
             classes[against] = load_core(checkout(against, tmp))
         cores = {}
 
         def runner(name):
             def run(m):
-                core = cores[name] = classes[name]()
+                core = cores[name] = classes[name](**configs.get(name, {}))
                 step = core.step
                 for k in range(m):
                     step(t[k], Ts, v[k], i[k])
@@ -88,6 +109,9 @@ def main(n: int = 20000, against: str | None = None) -> float:
     print(report("estimator core (model 2, prefilter, comb)", us_core, us_bare, TARGET_US))
     core = cores["this"]
     print(f"  final C_hat = {core.C_hat:.6e} F, Rs_hat = {core.Rs_hat:.6e} Ohm")
+    us_best = min(results["best"])
+    print(report("best configuration (ssp/Best.ssv)", us_best, us_bare, BEST_BUDGET_US))
+    print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
     if against:
         us_ref = min(results[against])
         print(f"  against {against}: {us_ref:.3f} us/step; this / {against} = {us_core / us_ref:.3f} "

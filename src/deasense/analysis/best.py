@@ -107,12 +107,15 @@ def write_best(path=None, config: dict = CONFIG) -> tuple[Path, dict]:
         raise ValueError(f"the best configuration names unknown estimator parameters {unknown}")
     text = sspfile.to_bytes(sspfile.parameter_set_element("Best", values, specs)).decode()
     options = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in config.items())
-    header = (f"<!-- Written by `python -m deasense.analysis.best --write` (issue 16, docs/BEST.md): "
+    header = (f"<!-- Written by deasense.analysis.best.write_best (`deasense calibrate` with the "
+              f"config option best; issue 16, docs/BEST.md): "
               f"the project's best self-sensing configuration ({options}) with its own calibration, "
               f"fitted on the Calibration run only ({summary['samples']} samples after the settling "
               f"time; fit residual RMS {summary['rms_um']:.2f} um, max {summary['max_um']:.2f} um). "
               f"Apply on top of any validation .ssp (ssp/Best.ssv, copied there by build_fmus.py). "
               f"Do not edit by hand. fingerprint: {fingerprint(config)} -->\n")
+    if "--" in header[4:-4]:
+        raise ValueError("an XML comment cannot hold '--'")
     text = text.replace("?>\n", "?>\n" + header, 1)
     src.write_text(text)
     return src, values

@@ -322,6 +322,15 @@ def calibrate(out: Path, progress=True, master="runner", every=None, csv=False):
 def cmd_calibrate(args):
     """`deasense calibrate`: the calibration run, the fit, ssp/src/calibration.ssv, the SSPs repacked."""
     _warn_if_fmus_stale()
+    if getattr(args, "config", "paper") == "best":
+        # issue 16: the best configuration's own calibration, fitted on the calibration run
+        from ..analysis.best import write_best
+        from ..cosim.packaging import pack_all
+        path, values = write_best()
+        pack_all(FMU_DIR, SSP_DIR)
+        print("best configuration: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items()))
+        print(f"wrote {path} and repacked the SSPs (ssp/Best.ssv is its copy)")
+        return 0
     out = Path(args.out) / CALIBRATION_DIR
     fit, _ = calibrate(out, progress=not args.quiet, every=args.output_interval, csv=args.csv)
     from ..cosim.packaging import pack_all
@@ -395,10 +404,13 @@ def table_job(job) -> TableRun:
     """One independent run of the main job, as one picklable argument (for a parallel map):
     ``(name, kind, master, out, progress, csv, output_interval)`` with kind ``"validation"``
     (saved in ``out``) or ``"noise-free"`` (:data:`NOISE_FREE` on the cores, nothing saved)."""
-    name, kind, master, out, progress, csv, every = job
+    name, kind, master, out, progress, csv, every, *extra = job
+    extra = extra[0] if extra else None    # issue 16: the best configuration's parameters
     if kind == "noise-free":
-        return table_run(name, Path(out), "cores", progress=progress, parameters=NOISE_FREE,
-                         save=False)
+        return table_run(name, Path(out), "cores", progress=progress,
+                         parameters={**(extra or {}), **NOISE_FREE}, save=False)
+    if extra is not None:                  # figures only: the paper configuration's files stay
+        return table_run(name, Path(out), master, progress=progress, parameters=extra, save=False)
     return table_run(name, Path(out), master, progress=progress, csv=csv, every=every)
 
 
@@ -427,6 +439,18 @@ def cmd_table(args):
     if not args.no_noise_free:
         jobs += [(name, "noise-free", "cores", str(out.resolve()), bars, False, None)
                  for name in VALIDATION]
+    best = None
+    if getattr(args, "config", "paper") == "best":
+        from ..analysis.best import best_state, read_best
+        if best_state() != "current":
+            raise UsageError(f"ssp/src/best.ssv is {best_state()}: run `deasense calibrate --config "
+                             "best` (or `python -m deasense.analysis.best --write`) first")
+        best = read_best()
+        jobs += [(name, "validation", args.master, str(out.resolve()), bars, False, None, best)
+                 for name in VALIDATION]
+        if not args.no_noise_free:
+            jobs += [(name, "noise-free", "cores", str(out.resolve()), bars, False, None, best)
+                     for name in VALIDATION]
     # the runs are independent: with --jobs > 1 on that many worker processes, all submitted
     # at once; either way each result comes back in this order, as soon as it is done
     if n_jobs > 1 and not args.quiet:
@@ -457,6 +481,8 @@ def cmd_table(args):
             print(f"{name} without noise: {r.simulated:.1f} s simulated in {r.wall:.1f} s")
         text += ("\nThe same runs without measurement noise (v_noise = i_noise = 0; "
                  "calibration, filters and delays unchanged):\n" + table(quiet_runs) + "\n")
+    if best is not None:
+        text += best_tables(done, runs, quiet_runs if not args.no_noise_free else None, table)
     text += "\n" + LATE_NOTE + ".\n"
     print("\n" + text, end="")
     (out / "table_iv.txt").write_text(text)
@@ -466,6 +492,29 @@ def cmd_table(args):
           + (f"one row every {interval * 1e3:g} ms" if interval else "every step")
           + f", NPZ{' and CSV' if args.csv else ''}; figures from the full record)")
     return 0
+
+
+def best_tables(done, runs, quiet_runs, table) -> str:
+    """`deasense table --config best`: Table IV of the best configuration (ssp/Best.ssv, issue 16)
+    beside the paper configuration's, and the ratios best / paper per run."""
+    from ..cosim.experiments import VALIDATION
+    from ..analysis.best import CONFIG
+    best = [next(done) for _ in VALIDATION]
+    opts = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in CONFIG.items())
+    text = (f"\nThe best configuration (ssp/Best.ssv: {opts}; its own calibration, fitted on the "
+            f"calibration run), same runs and noise seeds:\n" + table(best) + "\n")
+    lines = ["best / paper configuration, per run: peak ratio, RMS ratio (issue 16's target: "
+             "peak <= 0.5, RMS <= 1)"]
+    for p, b in zip(runs, best):
+        lines.append(f"  {p.name:14s} peak {abs(b.errors.peak) / abs(p.errors.peak):.2f}  "
+                     f"RMS {b.errors.rms / p.errors.rms:.2f}")
+    if quiet_runs is not None:
+        quiet_best = [next(done) for _ in VALIDATION]
+        text += "\nThe best configuration without measurement noise:\n" + table(quiet_best) + "\n"
+        for p, b in zip(quiet_runs, quiet_best):
+            lines.append(f"  {p.name + ' (no noise)':25s} peak "
+                         f"{abs(b.errors.peak) / abs(p.errors.peak):.2f}  RMS {b.errors.rms / p.errors.rms:.2f}")
+    return text + "\n" + "\n".join(lines) + "\n"
 
 
 def _load_table(path: Path):
@@ -586,6 +635,9 @@ def main(argv=None):
     c.add_argument("--csv", action="store_true")
     c.add_argument("--output-interval", **interval)
     c.add_argument("--quiet", action="store_true")
+    c.add_argument("--config", choices=("paper", "best"), default="paper",
+                   help="best: fit the best configuration's own calibration on the calibration "
+                        "run and write ssp/src/best.ssv (issue 16) instead")
     c.set_defaults(func=cmd_calibrate)
     t = sub.add_parser("table", help="calibrate if needed, run the paper's runs, print Table IV; "
                                      "results in <out>/table/")
@@ -600,6 +652,9 @@ def main(argv=None):
                    help="run the independent runs in N worker processes (default: all cores; "
                         "1: one after the other in this process); the output is the same")
     t.add_argument("--quiet", action="store_true")
+    t.add_argument("--config", choices=("paper", "best"), default="paper",
+                   help="best: also the best configuration (ssp/Best.ssv, issue 16) on the same "
+                        "runs, its Table IV beside the paper configuration's and the ratios")
     t.set_defaults(func=cmd_table)
     from .sweep import add_parser as add_sweep
     add_sweep(sub)

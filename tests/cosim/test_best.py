@@ -1,0 +1,88 @@
+"""Issue 16: the best configuration (ssp/Best.ssv) against the paper's, on noise seeds that
+nothing was tuned on.
+
+Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with its shipped
+seed (4) only (docs/BEST.md).  Here the four validation runs, full length, on the cores
+master (bit-identical to the FMUs), with seeds 201 and 202, for both configurations.
+
+Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 201 202`), best / paper:
+
+    run            seed 201: peak  RMS     seed 202: peak  RMS
+    Sine0p5Hz                1.02  0.92              0.92  0.91
+    Sweep0to2Hz              0.97  0.91              see BEST_RATIOS
+    Sweep0to10Hz             0.97  0.92
+    SquareWave               1.09  0.94
+
+The RMS target (no worse) is met with a margin on every run; the peak target (<= 0.5) is
+not: the peaks are tails of the measurement noise, which the physics map does not touch
+(docs/BEST.md says what bounds them).  The bounds below are the measured ratios plus a
+modest margin, so a change that loses the RMS gain or worsens the peaks fails here.
+"""
+import pytest
+
+from deasense.analysis.accuracy import error_figures
+from deasense.cosim.system import run_system
+
+SEEDS = (201, 202)
+
+#: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
+BEST_RATIOS = {
+    "Sine0p5Hz": (1.02, 0.92),
+    "Sweep0to2Hz": (0.98, 0.92),
+    "Sweep0to10Hz": (0.98, 0.92),
+    "SquareWave": (1.09, 0.94),
+}
+PEAK_MARGIN = 0.06
+RMS_MARGIN = 0.02
+
+
+def test_shipped_best_configuration_is_current(built):
+    """ssp/src/best.ssv was written by the command from the current cores, the calibration run
+    and CONFIG (its fingerprint), and ssp/Best.ssv is its copy."""
+    from deasense.analysis.best import CONFIG, best_state, read_best
+    from deasense.cli.commands import SSP_DIR
+    src = SSP_DIR / "src" / "best.ssv"
+    assert "Written by deasense.analysis.best.write_best" in src.read_text()
+    assert best_state() == "current", "run `deasense calibrate --config best` and commit ssp/src/best.ssv"
+    assert (SSP_DIR / "Best.ssv").read_bytes() == src.read_bytes()
+    values = read_best()
+    assert all(k.startswith("estimator.") for k in values)
+    assert {k: values[k] for k in CONFIG} == CONFIG
+
+
+def test_best_calibration_is_fitted_on_the_calibration_run(built):
+    """Refitting on the calibration run gives the shipped values (nothing else was fitted)."""
+    from deasense.analysis.best import CALIBRATION_KEYS, CONFIG, fit_calibration_for, read_best
+    shipped = read_best()
+    calib, summary = fit_calibration_for(CONFIG, built["ssp"] / "Calibration.ssp")
+    for k in CALIBRATION_KEYS:
+        assert calib[f"estimator.{k}"] == pytest.approx(shipped[f"estimator.{k}"], rel=1e-9, abs=1e-15)
+    # the physics map: a1 is the cone's w = 5 mm, c_ref below the smallest C_hat
+    assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
+    assert summary["rms_um"] < 14.0     # the paper's cubic: 14.66 um on the same run
+
+
+def test_best_ssv_applies_to_every_validation_ssp(built):
+    from deasense.cli.overrides import check_overrides
+    from deasense.cosim import ssp as sspfile
+    from deasense.cosim.experiments import VALIDATION
+    from deasense.analysis.best import read_best
+    for name in VALIDATION:
+        structure = sspfile.read_ssp(built["ssp"] / f"{name}.ssp")
+        assert check_overrides(structure, read_best(), source="Best.ssv")
+
+
+@pytest.mark.parametrize("name", list(BEST_RATIOS))
+def test_best_against_the_paper_configuration_on_fresh_seeds(built, name):
+    from deasense.analysis.best import read_best
+    best = read_best()
+    ssp = built["ssp"] / f"{name}.ssp"
+    peak_bound, rms_bound = BEST_RATIOS[name]
+    for seed in SEEDS:
+        paper = error_figures(run_system(ssp, parameters={"amplifier.seed": seed}))
+        ours = error_figures(run_system(ssp, parameters={**best, "amplifier.seed": seed}))
+        peak = abs(ours.peak) / abs(paper.peak)
+        rms = ours.rms / paper.rms
+        assert rms <= rms_bound + RMS_MARGIN and rms < 1.0, (seed, paper, ours)
+        assert peak <= peak_bound + PEAK_MARGIN, (seed, paper, ours)
+        assert abs(ours.mean) < 0.3, ours
