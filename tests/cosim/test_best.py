@@ -9,9 +9,9 @@ Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 201 202`), b
 
     run            seed 201: peak  RMS     seed 202: peak  RMS
     Sine0p5Hz                1.02  0.92              0.92  0.91
-    Sweep0to2Hz              0.97  0.91              see BEST_RATIOS
-    Sweep0to10Hz             0.97  0.92
-    SquareWave               1.09  0.94
+    Sweep0to2Hz              0.97  0.91              0.95  0.91
+    Sweep0to10Hz             0.97  0.92              0.90  0.92
+    SquareWave               1.09  0.94              1.05  0.94
 
 The RMS target (no worse) is met with a margin on every run; the peak target (<= 0.5) is
 not: the peaks are tails of the measurement noise, which the physics map does not touch

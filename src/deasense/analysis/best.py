@@ -156,12 +156,38 @@ def calibrated_point(task: dict) -> dict:
     return record
 
 
+def compare(seeds, names=None, stop_time=None):
+    """Yield one line per (run, seed): RMS / peak of the paper and the best configuration (% of
+    the stroke range) and the ratios best / paper (cores master)."""
+    from ..cli.commands import SSP_DIR
+    from ..cosim.experiments import VALIDATION
+    from ..cosim.system import run_system
+    from .accuracy import error_figures
+    best = read_best()
+    for seed in seeds:
+        for name in names or VALIDATION:
+            ssp = SSP_DIR / f"{name}.ssp"
+            p = error_figures(run_system(ssp, parameters={"amplifier.seed": seed}, stop_time=stop_time))
+            b = error_figures(run_system(ssp, parameters={**best, "amplifier.seed": seed},
+                                         stop_time=stop_time))
+            yield (f"{name:13s} seed {seed}: paper RMS {p.rms:.3f} peak {abs(p.peak):.3f} | best RMS "
+                   f"{b.rms:.3f} peak {abs(b.peak):.3f} | ratio RMS {b.rms / p.rms:.3f} peak "
+                   f"{abs(b.peak) / abs(p.peak):.3f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m deasense.analysis.best", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true", help="fit and write ssp/src/best.ssv")
     ap.add_argument("--check", action="store_true", help="exit 1 unless the shipped file is current")
+    ap.add_argument("--compare", type=int, nargs="+", metavar="SEED",
+                    help="the four validation runs (cores master, full length) with these noise "
+                         "seeds for both configurations: figures and ratios best / paper")
     args = ap.parse_args(argv)
+    if args.compare:
+        for line in compare(args.compare):
+            print(line, flush=True)
+        return 0
     if args.write:
         path, values = write_best()
         print(f"wrote {path}: " + ", ".join(f"{k} = {v:.6g}" for k, v in values.items()))

@@ -1,0 +1,106 @@
+"""Offline prototypes of issue 16's estimator options that were measured and NOT shipped
+(docs/BEST.md): they run on recorded measurement signals (numpy), not inside the FMUs.
+
+The validation runs are open loop (the estimator feeds nothing back), so the measured
+``amplifier.v_meas`` / ``amplifier.i_meas`` of one cores run can be given to any estimator
+offline.  Each prototype maps (v, i) to C_hat; the calibration map of the option is fitted
+on the calibration run's C_hat and applied to the validation runs, as for the shipped ones.
+
+    python -m deasense.analysis.best_prototypes      # prints the docs/BEST.md prototype lines
+
+Prototypes: a longer comb (P sensing periods), delay compensation by the least-squares line
+through the last N comb outputs evaluated ahead of the comb's group delay, and the windowed
+lock-in (DFT-bin) admittance estimator on differenced signals (an efficient single-window
+estimator, the reference for the noise the paper's chain leaves).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.estimator import SelfSensingEstimatorCore
+from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
+
+TS, FE = 50e-6, 1000.0
+RUNS = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
+
+
+def record(name, quiet=False):
+    from ..cli.commands import SSP_DIR
+    from ..cosim.system import run_system
+    p = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0} if quiet else {}
+    r = run_system(SSP_DIR / f"{name}.ssp", parameters=p,
+                   record=["amplifier.v_meas", "amplifier.i_meas", "plant.d"])
+    return {"t": r.time, "v": r["amplifier.v_meas"], "i": r["amplifier.i_meas"], "d": r["plant.d"]}
+
+
+def paper_chain(D, **kw):
+    """C_hat of the estimator core (Table I unless overridden) on recorded signals, aligned as in
+    the co-simulation (the output after sample k is row k + 1)."""
+    e = SelfSensingEstimatorCore(**kw)
+    c0 = e.C_hat
+    r = e.process(D["v"][:-1], D["i"][:-1], t0=float(D["t"][0]), outputs=("C_hat",))["C_hat"]
+    return np.concatenate([[c0], r])
+
+
+def fir(x, w):
+    y = np.convolve(x, w)[:x.size]
+    y[:len(w)] = x[:len(w)]
+    return y
+
+
+def line_ahead_weights(N, lead):
+    """FIR weights (newest first) of the LS line through the last N samples, `lead` samples ahead."""
+    j = np.arange(N)
+    X = np.vstack([np.ones(N), -j]).T
+    return np.array([1.0, lead]) @ np.linalg.solve(X.T @ X, X.T)
+
+
+def lockin(D, N=40):
+    """Hann-windowed DFT bin at f_e of the differenced v and i over the last N samples:
+    Z = V/I, C = -1 / (omega Im Z)."""
+    v, i = D["v"].astype(float), D["i"].astype(float)
+    k = np.arange(v.size)
+    z = np.exp(-2j * np.pi * FE * TS * k)
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * (np.arange(N) + 0.5) / N)
+    a = np.convolve(np.diff(v, prepend=v[0]) * z, w[::-1])[:v.size]
+    b = np.convolve(np.diff(i, prepend=i[0]) * z, w[::-1])[:v.size]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        C = -1.0 / (2 * np.pi * FE * np.imag(a / b))
+    C[:N + 1] = C[N + 1]
+    return np.concatenate([[C[0]], C[:-1]])
+
+
+def figures(D, d_hat, settle=0.05):
+    k = D["t"] >= D["t"][0] + settle
+    s = D["d"][k].max() - D["d"][k].min()
+    e = (d_hat[k] - D["d"][k]) / s * 100
+    return float(np.sqrt(np.mean(e ** 2))), float(np.abs(e).max())
+
+
+OPTIONS = {
+    "paper chain, cubic": (lambda D: paper_chain(D), 0),
+    "paper chain, physics map": (lambda D: paper_chain(D), 1),
+    "comb over 2 periods (40 taps), physics map": (lambda D: fir(paper_chain(D, post_filter=0), np.ones(40) / 40), 1),
+    "comb over 3 periods (60 taps), physics map": (lambda D: fir(paper_chain(D, post_filter=0), np.ones(60) / 60), 1),
+    "comb + line through 40 outputs 6 samples ahead, physics map": (lambda D: fir(paper_chain(D), line_ahead_weights(40, 6)), 1),
+    "comb + line through 80 outputs 9.5 samples ahead, physics map": (lambda D: fir(paper_chain(D), line_ahead_weights(80, 9.5)), 1),
+    "lock-in, Hann 40 samples, differenced, physics map": (lambda D: lockin(D, 40), 1),
+}
+
+
+def main():
+    data = {(n, q): record(n, q) for n in ("Calibration",) + RUNS for q in (False, True)}
+    for label, (pipe, cmap) in OPTIONS.items():
+        cells = []
+        for q in (False, True):
+            cal = data[("Calibration", q)]
+            c = pipe(cal)
+            k = cal["t"] >= cal["t"][0] + 0.05
+            fit = fit_physics_map(c[k], cal["d"][k]) if cmap else fit_calibration(c[k], cal["d"][k])
+            f = calibration_map(fit)
+            cells.append(" ".join("%.2f/%.2f" % figures(data[(n, q)], f(pipe(data[(n, q)]))) for n in RUNS))
+        print(f"| {label} | {cells[0]} | {cells[1]} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
