@@ -266,7 +266,7 @@ def test_state_save_restore_is_exact(model, post):
 
 @pytest.mark.parametrize("kw, name", [
     ({"mu": 0.0}, "mu"), ({"mu": 1.5}, "mu"), ({"model": 6}, "model"), ({"model": 2.5}, "model"),
-    ({"f_e": 1234.0}, "f_e"), ({"T_s": -1.0}, "T_s"), ({"post_filter": 3}, "post_filter"),
+    ({"f_e": 1234.0}, "f_e"), ({"T_s": -1.0}, "T_s"), ({"post_filter": 4}, "post_filter"),
     ({"tau_f": -1e-6}, "tau_f"), ({"c_ref": 0.0}, "c_ref"), ({"notch_rho": 1.0}, "notch_rho"),
     ({"f_e": 20000.0}, "f_e"), ({"typo": 1.0}, "typo"), ({"rls_form": 2}, "rls_form")])
 def test_bad_parameters(kw, name):

@@ -30,15 +30,22 @@ from pathlib import Path
 
 import numpy as np
 
-#: The best configuration: the paper's Table I estimator (stated explicitly, so that the
-#: file says what it runs) with the physics calibration map.  docs/BEST.md has the
-#: comparison behind this choice.
+#: The best configuration (docs/BEST.md has the comparison behind it): the paper's Table I
+#: regression (model 2, mu 0.7, prefilter 250 us, comb M = 20), with
+#: * a 100 Hz high-pass on v and i ahead of the prefilter (tau_hp = 1.59 ms): the regression
+#:   no longer reads the slow actuation and C-dot v currents as capacitance;
+#: * a constant-velocity Kalman filter after the comb whose output leads by 0.8 ms (the
+#:   comb's, prefilter's and RLS's delay), post_filter 3;
+#: * the physics calibration map of the cone (calib_map 1).
 CONFIG = {
     "estimator.model": 2,
     "estimator.mu": 0.7,
     "estimator.tau_f": 250e-6,
     "estimator.f_e": 1000.0,
-    "estimator.post_filter": 1,
+    "estimator.tau_hp": 1.59e-3,
+    "estimator.post_filter": 3,
+    "estimator.kf_rate": 241.0,
+    "estimator.kf_lead": 0.8e-3,
     "estimator.calib_map": 1,
 }
 

@@ -51,7 +51,8 @@ from ..params import TIME_TOL_STEP, TIME_TOL_TIME, CoreBase, Param, Signal, chec
 from .excitation import NO_CLIP, ZERO_REPEATS, ExcitationMonitor, noise_energy
 from .rls import FORM_BOUNDED, FORMS
 
-POST_FILTERS = {0: "none", 1: "comb (29), M = 1/(T_s f_e)", 2: "notch (28) at f_e, unit DC gain"}
+POST_FILTERS = {0: "none", 1: "comb (29), M = 1/(T_s f_e)", 2: "notch (28) at f_e, unit DC gain",
+                3: "comb (29), then a constant-velocity Kalman filter with lead kf_lead (issue 16)"}
 
 STATE_VERSION = 2
 
@@ -70,8 +71,20 @@ class SelfSensingEstimatorCore(CoreBase):
         Param("f_e", 1000.0, "Hz", "sensing frequency; comb length M = 1/(T_s f_e) must be an integer "
               ">= 2; also the prewarping frequency of model 5 and the notch frequency", 1e-3, 1e6),
         Param("T_s", 50e-6, "s", "sampling period; the communication step must equal it", 1e-9, 1.0),
-        Param("post_filter", 1, "", "post filter of the capacitance: 0 none; 1 comb (29); 2 notch (28)",
-              0, 2, integer=True, choices=POST_FILTERS),
+        Param("post_filter", 1, "", "post filter of the capacitance: 0 none; 1 comb (29); 2 notch (28); "
+              "3 comb (29) then a constant-velocity Kalman filter whose output is led by kf_lead "
+              "(issue 16)", 0, 3, integer=True, choices=POST_FILTERS),
+        Param("tau_hp", 0.0, "s", "time constant of a first-order high-pass on v and i ahead of the "
+              "prefilter (models 2 and 5; issue 16): removes the slow actuation current and the "
+              "C-dot v current that the constant-C regression (20) misreads as capacitance; "
+              "0 disables it (the paper)", 0.0, 1.0),
+        Param("kf_rate", 241.0, "1/s", "post_filter 3: the Kalman filter's motion model: the "
+              "random acceleration of C has the spectral density kf_rate^3 times the variance of the "
+              "comb output it filters (only that ratio sets the gains; larger follows faster, "
+              "smooths less)", 1e-3, 1e6),
+        Param("kf_lead", 0.475e-3, "s", "post_filter 3: the output is the Kalman filter's C plus "
+              "kf_lead times its rate, compensating the delay of the chain ahead of it (the comb's "
+              "group delay (M - 1) T_s / 2 is 0.475 ms at the defaults)", 0.0, 0.1),
         Param("comb_fractional", 0, "", "non-integer M = 1/(T_s f_e) (600 Hz at 20 kHz: 33.33): "
               "0 refused; 1 the comb gets a fractional tap (filters.FractionalComb; model 5's "
               "prewarping uses f_e as given; the notch still needs an integer M)", 0, 1,
@@ -152,6 +165,12 @@ class SelfSensingEstimatorCore(CoreBase):
         else:
             self.M = comb_length(p["T_s"], p["f_e"])
         self.n = N_PARAMS[p["model"]]
+        if p["tau_hp"] > 0.0 and p["model"] not in (2, 5):
+            raise ParameterError(f"parameter tau_hp = {p['tau_hp']!r} s needs model 2 or 5 (the RC "
+                                 f"series regressions), got model {p['model']}; use tau_hp = 0")
+        if p["post_filter"] == 3 and self._frac is not None:
+            raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
+                                 f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
         self.messages = []
         if p["post_filter"] == 2:
             notch_coefficients(self.M, p["notch_rho"])   # validates before anything runs
@@ -318,7 +337,8 @@ def _common(p, M):
                 p_max=p["p_max"], kC=kC, den_min=kC / C_MAX, pf=p["post_filter"],
                 notch=notch, icref=1.0 / p["c_ref"],
                 calib=(p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]),
-                cmap=p["calib_map"],
+                cmap=p["calib_map"], kf_q=p["kf_rate"] ** 3, kf_lead=p["kf_lead"],
+                ah=math.exp(-Ts / p["tau_hp"]) if p["tau_hp"] > 0.0 else 0.0,
                 theta=theta_of(p["model"], p["C_init"], p["Rs_init"], p["Rl_init"], Ts, p["f_e"]),
                 tol2=tol * tol, rt2=TIME_TOL_TIME * TIME_TOL_TIME, e_min=e_min,
                 nclip=p["clip_run"] - 1 if p["clip_run"] > 0 else NO_CLIP)
@@ -389,7 +409,11 @@ def _post_filter(core, c, M, x0):
             core.C_hat = C
             core.C_raw = C
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
-    if c["cmap"] == 1:
+    kal = None
+    if pf == 3:
+        kal = _CombKalman(core, c, M, ring, x0)
+        post = kal.step
+    if c["cmap"] == 1 and pf != 3:
         # the physics map (calibration.physics_map): same filters, s = sqrt(max(x, 0)) for x;
         # separate closures so that the paper's path stays exactly as it was
         sqrt = math.sqrt
@@ -433,20 +457,102 @@ def _post_filter(core, c, M, x0):
         j = 0
         sc = fsum(ring)
         s1, s2 = _notch_rest(notch, x)
+        if pf == 3:
+            kal.put(kal.rest_state(x))
 
     def get():
-        return {"ring": list(ring), "j": j, "comb_sum": sc, "notch": [s1, s2]}
+        st = {"ring": list(ring), "j": j, "comb_sum": sc, "notch": [s1, s2]}
+        if pf == 3:
+            st["kalman"] = kal.get()
+        return st
 
     def check(st):
         return (_floats(st["ring"], M, "ring"), int(st["j"]), float(st["comb_sum"]),
-                _floats(st["notch"], 2, "notch"))
+                _floats(st["notch"], 2, "notch"),
+                _floats(st["kalman"], 7, "kalman") if pf == 3 else None)
 
     def put(checked):
         nonlocal j, sc, s1, s2
-        rg, j, sc, (s1, s2) = checked
+        rg, j, sc, (s1, s2), kalst = checked
         ring[:] = rg               # post() holds a reference to this very list
+        if pf == 3:
+            kal.put(kalst)
 
     return post, rest, get, check, put
+
+
+class _CombKalman:
+    """Post filter 3 (issue 16): the comb (29), then a constant-velocity Kalman filter on its
+    output y_k with state (c, c_dot) [F, F/s]:
+
+        predict  x = F x,  P = F P F' + Q,  F = [[1, T_s], [0, 1]],
+                 Q = q [[T_s^3/3, T_s^2/2], [T_s^2/2, T_s]],  q = kf_rate^3   (random acceleration)
+        update   K = P H' / (H P H' + 1),  x += K (y - H x),  P = (I - K H) P,  H = [1, 0]
+
+    (measurement variance 1: P is in units of it, and only q's ratio to it sets the gain),
+    and the output C_hat = c + kf_lead c_dot: zero lag for a linearly changing C after the comb's
+    own delay (M - 1) T_s / 2 and, with tau_hp, the prefilter's.  The comb runs exactly as in
+    post filter 1 (same ring, same exact re-summation once per period).  ``C_raw`` is the
+    regression's value as always; ``d_hat`` is the calibration map of C_hat.
+    """
+
+    P0 = 1e6   # initial variance of c in units of the measurement variance (c follows y at once)
+
+    def __init__(self, core, c, M, ring, x0):
+        Ts, q, lead = c["Ts"], c["kf_q"], c["kf_lead"]
+        q11, q12, q22 = q * Ts ** 3 / 3.0, q * Ts ** 2 / 2.0, q * Ts
+        icref = c["icref"]
+        a0, a1, a2, a3 = c["calib"]
+        phys = c["cmap"] == 1
+        sqrt = math.sqrt
+        invM = 1.0 / M
+        self.rest_state = lambda x: [x, 0.0, self.P0, 0.0, self.P0, 0, fsum(ring)]
+        st = self.rest_state(x0)
+        xc, xv, P11, P12, P22, j, sc = st
+        j = int(j)
+
+        def step(C):
+            nonlocal xc, xv, P11, P12, P22, j, sc
+            sc += C - ring[j]
+            ring[j] = C
+            j += 1
+            if j == M:
+                j = 0
+                sc = fsum(ring)
+            yk = sc * invM
+            # predict
+            xc += Ts * xv
+            P11 += Ts * (2.0 * P12 + Ts * P22) + q11
+            P12 += Ts * P22 + q12
+            P22 += q22
+            # update
+            s = 1.0 / (P11 + 1.0)
+            k1 = P11 * s
+            k2 = P12 * s
+            e = yk - xc
+            xc += k1 * e
+            xv += k2 * e
+            P22 -= k2 * P12
+            P12 -= k1 * P12
+            P11 -= k1 * P11
+            Ch = xc + lead * xv
+            x = Ch * icref - 1.0
+            if phys:
+                x = sqrt(x) if x > 0.0 else 0.0
+            core.C_hat = Ch
+            core.C_raw = C
+            core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
+
+        def get():
+            return [xc, xv, P11, P12, P22, j, sc]
+
+        def put(v):
+            nonlocal xc, xv, P11, P12, P22, j, sc
+            xc, xv, P11, P12, P22 = (float(a) for a in v[:5])
+            j = int(v[5])
+            sc = float(v[6])
+
+        self.step, self.get, self.put = step, get, put
 
 
 def _floats(seq, n, what):
@@ -476,6 +582,10 @@ def _kernel_rc(core, p, M, t0):
     kC, den_min = c["kC"], c["den_min"]
     tol2, rt2, nclip = c["tol2"], c["rt2"], c["nclip"]
     trap = p["model"] == 5
+    ah = c["ah"]                   # high-pass (tau_hp, issue 16): y = ah (y + x - x_last)
+    hp = ah > 0.0
+    hv = hc = 0.0                  # high-passed v [V], i [A]
+    lv = lc = 0.0                  # their last inputs
     R0 = R_SCALE
     hR0 = 0.5 * R_SCALE
     C0 = p["C_init"]
@@ -504,14 +614,19 @@ def _kernel_rc(core, p, M, t0):
 
     def step(t, h, v, i):
         nonlocal tn, primed, fv, fi, t1, t2, P11, P12, P22, C, n_reset
-        nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl
+        nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl, hv, hc, lv, lc
         dt = t - tn
         if not (lo <= h <= hi and dt * dt <= tol2 + rt2 * tn * tn and (v - v + i - i) == 0.0):
             _refuse(t, h, v, i, Ts, tn)
         tn = t + h
         if not primed:
-            fv = v
-            fi = i * R0
+            if hp:                 # the high-pass at rest at this sample: output 0
+                lv = v
+                lc = i
+                fv = fi = 0.0
+            else:
+                fv = v
+                fi = i * R0
             il = i
             primed = 1
             return
@@ -530,8 +645,16 @@ def _kernel_rc(core, p, M, t0):
             edrop = mon.e_drop
             ncl = nclip if mon.armed else NO_CLIP
         # prefilter (24)-(26) on v and i; y' and phi' follow exactly (module doc)
-        fvn = fv + b * (v - fv)
-        p1 = fi + b * (i * R0 - fi)
+        if hp:                     # issue 16: slow currents removed ahead of the prefilter
+            hv = ah * (hv + v - lv)
+            hc = ah * (hc + i - lc)
+            lv = v
+            lc = i
+            fvn = fv + b * (hv - fv)
+            p1 = fi + b * (hc * R0 - fi)
+        else:
+            fvn = fv + b * (v - fv)
+            p1 = fi + b * (i * R0 - fi)
         p2 = fi
         y = fvn - fv
         fv = fvn
@@ -607,20 +730,26 @@ def _kernel_rc(core, p, M, t0):
         core.residual = e
 
     def get():
-        return {"time": tn, "primed": primed, "fv": fv, "fi": fi, "theta": [t1, t2],
-                "P": [P11, P12, P22], "C_raw": C, "n_reset": n_reset, **post_get(),
-                "excitation": _monitor_state(jp, ee, flat, ifl, nf, il, ex, mon)}
+        st = {"time": tn, "primed": primed, "fv": fv, "fi": fi, "theta": [t1, t2],
+              "P": [P11, P12, P22], "C_raw": C, "n_reset": n_reset, **post_get(),
+              "excitation": _monitor_state(jp, ee, flat, ifl, nf, il, ex, mon)}
+        if hp:
+            st["high_pass"] = [hv, hc, lv, lc]
+        return st
 
     def put(st):
         nonlocal tn, primed, fv, fi, t1, t2, P11, P12, P22, C, n_reset
-        nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl
+        nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl, hv, hc, lv, lc
         th = _floats(st["theta"], 2, "theta")
+        hst = _floats(st["high_pass"], 4, "high_pass") if hp else None
         P = _floats(st["P"], 3, "P")
         pst = post_check(st)
         mst = _monitor_put(st["excitation"], mon, 6)
         tn, primed, fv, fi = float(st["time"]), int(st["primed"]), float(st["fv"]), float(st["fi"])
         t1, t2 = th
         P11, P12, P22 = P
+        if hp:
+            hv, hc, lv, lc = hst
         C = float(st["C_raw"])
         post_put(pst)
         n_reset = int(st["n_reset"])

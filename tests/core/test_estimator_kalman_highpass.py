@@ -1,0 +1,136 @@
+"""Issue 16's estimator options tau_hp (high-pass ahead of the prefilter) and post_filter 3
+(comb + constant-velocity Kalman filter with lead), against independent numpy/scipy
+references; refusals and state."""
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from deasense.core.errors import ParameterError
+from deasense.core.estimator import SelfSensingEstimatorCore as Core
+
+QUIET = dict(excite_snr=0.0, excite_drop=0.0, clip_run=0)   # the monitor judges the raw current
+
+
+def _rc(n=6000, Ts=50e-6, seed=3):
+    """Sampled series RC under a slow bias ramp + 100 V at 1 kHz, C rising 30 %, with noise
+    (the estimator is compared with references on the same samples)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * Ts
+    C = 1.1e-10 * (1 + 0.3 * t / t[-1])
+    w = 2 * np.pi * 1000
+    v = 300 + 2000 * t / t[-1] + 100 * np.sin(w * t) + 0.3 * rng.standard_normal(n)
+    i = C * 100 * w * np.cos(w * t) + 2000 / t[-1] * C + 0.2e-6 * rng.standard_normal(n)
+    return v, i
+
+
+def test_high_pass_equals_the_estimator_on_high_passed_signals():
+    """tau_hp: the same as the paper's estimator fed with v and i through scipy's first-order
+    high-pass y_k = a (y_{k-1} + x_k - x_{k-1}), a = exp(-T_s / tau_hp), at rest at sample 0."""
+    v, i = _rc()
+    tau = 1.0 / (2 * math.pi * 100.0)
+    a = math.exp(-50e-6 / tau)
+    ours = Core(tau_hp=tau, **QUIET).process(v, i, t0=0.0, outputs=("C_hat", "C_raw", "Rs_hat"))
+    hv = lfilter([a, -a], [1.0, -a], v - v[0])
+    hi = lfilter([a, -a], [1.0, -a], i - i[0])
+    ref = Core(**QUIET).process(hv, hi, t0=0.0, outputs=("C_hat", "C_raw", "Rs_hat"))
+    for name in ("C_hat", "C_raw", "Rs_hat"):
+        assert np.allclose(ours[name][100:], ref[name][100:], rtol=1e-9, atol=0.0), name
+
+
+def _kalman_reference(y, Ts, q, lead, x0, P0=1e6):
+    """Textbook constant-velocity Kalman filter (numpy matrices) on the measurements y."""
+    F = np.array([[1.0, Ts], [0.0, 1.0]])
+    Q = q * np.array([[Ts ** 3 / 3, Ts ** 2 / 2], [Ts ** 2 / 2, Ts]])
+    H = np.array([[1.0, 0.0]])
+    x = np.array([x0, 0.0])
+    P = np.eye(2) * P0
+    out = []
+    for yk in y:
+        x = F @ x
+        P = F @ P @ F.T + Q
+        S = H @ P @ H.T + 1.0
+        K = P @ H.T / S
+        x = x + (K * (yk - H @ x)).ravel()
+        P = (np.eye(2) - K @ H) @ P
+        out.append(x[0] + lead * x[1])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(tau_hp=1.6e-3), dict(calib_map=1, c_ref=9e-11, calib_a1=5e-3)])
+def test_comb_kalman_equals_a_numpy_kalman_filter_on_the_comb_output(kw):
+    v, i = _rc(4000)
+    rate, lead = 241.0, 0.6e-3
+    q = rate ** 3
+    comb = Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"]
+    ours = Core(post_filter=3, kf_rate=rate, kf_lead=lead, **kw).process(v, i, t0=0.0,
+                                                                 outputs=("C_hat", "C_raw", "d_hat"))
+    # the first sample only primes the estimator (outputs unchanged), then one KF step per sample
+    ref = _kalman_reference(comb[1:], 50e-6, q, lead, Core().params["C_init"])
+    assert np.allclose(ours["C_hat"][1:], ref, rtol=1e-9, atol=0.0)
+    plain = Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_raw",))["C_raw"]
+    assert ours["C_raw"] == plain
+
+
+def test_kalman_with_lead_has_no_lag_on_a_ramp():
+    """The reason for the lead: a comb output that lags a ramp by (M - 1) T_s / 2 comes out of the
+    filter on the ramp itself (steady state), while the comb alone lags."""
+    Ts, M = 50e-6, 20
+    k = np.arange(8000)
+    ramp = 1e-10 * (1 + 2.0 * k * Ts)             # C rising 200 %/s
+    comb_out = 1e-10 * (1 + 2.0 * (k - (M - 1) / 2) * Ts)
+    out = _kalman_reference(comb_out, Ts, 1.4e7, (M - 1) / 2 * Ts, comb_out[0])
+    assert abs(out[-1] / ramp[-1] - 1) < 1e-9
+    assert abs(comb_out[-1] / ramp[-1] - 1) > 1e-4
+
+
+@pytest.mark.parametrize("kw,name", [
+    (dict(tau_hp=1e-3, model=1), "tau_hp"), (dict(tau_hp=1e-3, model=3), "tau_hp"),
+    (dict(tau_hp=1e-3, model=4), "tau_hp"), (dict(tau_hp=-1e-3), "tau_hp"),
+    (dict(post_filter=3, f_e=600.0, comb_fractional=1), "post_filter"),
+    (dict(post_filter=3, kf_rate=0.0), "kf_rate"), (dict(post_filter=3, kf_lead=-1e-4), "kf_lead"),
+    (dict(kf_lead=float("nan")), "kf_lead")])
+def test_refusals(kw, name):
+    with pytest.raises(ParameterError, match=name):
+        Core(**kw)
+
+
+def test_model_5_takes_the_high_pass():
+    v, i = _rc(2000)
+    out = Core(model=5, tau_hp=1.6e-3, post_filter=3).process(v, i, t0=0.0, outputs=("C_hat",))
+    assert all(math.isfinite(c) for c in out["C_hat"])
+
+
+@pytest.mark.parametrize("kw", [dict(tau_hp=1.6e-3, post_filter=3, calib_map=1, c_ref=9e-11),
+                                dict(post_filter=3), dict(tau_hp=1.6e-3)])
+def test_state_round_trip(kw):
+    import json
+    v, i = _rc(3000)
+    e = Core(**kw)
+    e.process(v[:1111], i[:1111], t0=0.0)
+    st = json.loads(json.dumps(e.get_state()))
+    first = e.process(v[1111:], i[1111:])
+    e.set_state(st)
+    again = e.process(v[1111:], i[1111:])
+    assert first == again
+    fresh = Core(**kw)
+    fresh.set_state(st)
+    assert fresh.process(v[1111:], i[1111:]) == first
+
+
+def test_a_state_without_the_new_parts_is_refused():
+    v, i = _rc(500)
+    e = Core(tau_hp=1.6e-3, post_filter=3)
+    e.process(v, i, t0=0.0)
+    st = e.get_state()
+    for key in ("high_pass", "kalman"):
+        bad = json_copy(st)
+        del bad["kernel"][key]
+        with pytest.raises(ParameterError, match="malformed"):
+            Core(tau_hp=1.6e-3, post_filter=3).set_state(bad)
+
+
+def json_copy(x):
+    import json
+    return json.loads(json.dumps(x))
