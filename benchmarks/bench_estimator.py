@@ -13,7 +13,8 @@ loaded 2-core machine; 0.86 -> 1.03 us per sample).
 
 Issue 16: the best configuration (ssp/src/best.ssv, the estimator parameters of
 ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the
-ratio best / paper is printed with the 3 us budget of the issue.
+ratio best / paper is printed with the 3 us budget of the issue; ``--options`` also measures
+each of issue 16's options alone on top of the paper's configuration.
 """
 from __future__ import annotations
 
@@ -72,7 +73,15 @@ def checkout(rev, folder):
     return root
 
 
-def main(n: int = 20000, against: str | None = None) -> float:
+#: issue 16's options one at a time (``--options``), each on top of the paper's configuration
+OPTIONS = {
+    "calib_map 1": dict(calib_map=1, c_ref=8.3e-11, calib_a1=5e-3),
+    "tau_hp 1.59 ms": dict(tau_hp=1.59e-3),
+    "post_filter 3": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3),
+}
+
+
+def main(n: int = 20000, against: str | None = None, options: bool = False) -> float:
     Ts = 50e-6
     w = 2.0 * math.pi * 1000.0 * Ts
     # A series RC at 1 kHz in steady state (phasor solution) so the RLS does real work
@@ -86,6 +95,10 @@ def main(n: int = 20000, against: str | None = None) -> float:
         classes = {"this": load_core(SRC)}
         configs = {"this": {}, "best": best_parameters()}
         classes["best"] = classes["this"]
+        if options:
+            for name, kw in OPTIONS.items():
+                configs[name] = kw
+                classes[name] = classes["this"]
         if against:
             classes[against] = load_core(checkout(against, tmp))
         cores = {}
@@ -112,6 +125,9 @@ def main(n: int = 20000, against: str | None = None) -> float:
     us_best = min(results["best"])
     print(report("best configuration (ssp/Best.ssv)", us_best, us_bare, BEST_BUDGET_US))
     print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
+    for name in OPTIONS if options else ():
+        us = min(results[name])
+        print(f"  option {name:15s}: {us:.3f} us/step, / paper {us / us_core:.3f}")
     if against:
         us_ref = min(results[against])
         print(f"  against {against}: {us_ref:.3f} us/step; this / {against} = {us_core / us_ref:.3f} "
@@ -126,4 +142,6 @@ if __name__ == "__main__":
         j = args.index("--against")
         rev = args[j + 1]
         del args[j:j + 2]
-    main(int(args[0]) if args else 20000, rev)
+    opts = "--options" in args
+    args = [a for a in args if a != "--options"]
+    main(int(args[0]) if args else 20000, rev, opts)

@@ -8,15 +8,16 @@ master (bit-identical to the FMUs), with seeds 201 and 202, for both configurati
 Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 201 202`), best / paper:
 
     run            seed 201: peak  RMS     seed 202: peak  RMS
-    Sine0p5Hz                1.02  0.92              0.92  0.91
-    Sweep0to2Hz              0.97  0.91              0.95  0.91
-    Sweep0to10Hz             0.97  0.92              0.90  0.92
-    SquareWave               1.09  0.94              1.05  0.94
+    Sine0p5Hz                0.85  0.89              0.80  0.89
+    Sweep0to2Hz              0.95  0.83              0.99  0.83
+    Sweep0to10Hz             0.91  0.67              0.86  0.67
+    SquareWave               0.98  0.95              0.96  0.95
 
-The RMS target (no worse) is met with a margin on every run; the peak target (<= 0.5) is
-not: the peaks are tails of the measurement noise, which the physics map does not touch
-(docs/BEST.md says what bounds them).  The bounds below are the measured ratios plus a
-modest margin, so a change that loses the RMS gain or worsens the peaks fails here.
+The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not: the peaks
+are tails of the measurement noise at rest, which sets a floor for any estimator with the
+delay the NBS snap-through allows (docs/BEST.md says what bounds them, with numbers).  The
+bounds below are the measured ratios plus a modest margin, so a change that loses the gains
+fails here.
 """
 import pytest
 
@@ -27,12 +28,12 @@ SEEDS = (201, 202)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (1.02, 0.92),
-    "Sweep0to2Hz": (0.98, 0.92),
-    "Sweep0to10Hz": (0.98, 0.92),
-    "SquareWave": (1.09, 0.94),
+    "Sine0p5Hz": (0.85, 0.89),
+    "Sweep0to2Hz": (0.99, 0.83),
+    "Sweep0to10Hz": (0.91, 0.67),
+    "SquareWave": (0.98, 0.95),
 }
-PEAK_MARGIN = 0.06
+PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
 
 
@@ -57,9 +58,9 @@ def test_best_calibration_is_fitted_on_the_calibration_run(built):
     calib, summary = fit_calibration_for(CONFIG, built["ssp"] / "Calibration.ssp")
     for k in CALIBRATION_KEYS:
         assert calib[f"estimator.{k}"] == pytest.approx(shipped[f"estimator.{k}"], rel=1e-9, abs=1e-15)
-    # the physics map: a1 is the cone's w = 5 mm, c_ref below the smallest C_hat
+    # the physics map: a1 is the cone's w = 5 mm
     assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
-    assert summary["rms_um"] < 14.0     # the paper's cubic: 14.66 um on the same run
+    assert summary["rms_um"] < 14.0     # the paper's configuration (cubic): 14.66 um
 
 
 def test_best_ssv_applies_to_every_validation_ssp(built):

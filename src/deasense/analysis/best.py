@@ -182,6 +182,39 @@ def compare(seeds, names=None, stop_time=None):
                    f"{abs(b.peak) / abs(p.peak):.3f}")
 
 
+#: The options of docs/BEST.md's comparison table, each a set of estimator parameters on top
+#: of the validation .ssp (the paper's Table I estimator).
+OPTIONS = {
+    "paper (Table I, cubic)": {},
+    "calib_map 1 (physics map)": {"estimator.calib_map": 1},
+    "tau_hp 1.59 ms (100 Hz high-pass), cubic": {"estimator.tau_hp": 1.59e-3},
+    "tau_hp 1.59 ms + physics map": {"estimator.tau_hp": 1.59e-3, "estimator.calib_map": 1},
+    "post_filter 3 (kf_rate 241/s, kf_lead 0.8 ms) + physics map, no high-pass": {
+        "estimator.post_filter": 3, "estimator.kf_rate": 241.0, "estimator.kf_lead": 0.8e-3,
+        "estimator.calib_map": 1},
+    "best = tau_hp + post_filter 3 + physics map": CONFIG,
+}
+
+
+def options_table(options=None):
+    """Yield one markdown row per option: its own calibration (fitted on the calibration run),
+    then RMS / peak of the four validation runs with their shipped seeds, with and without the
+    measurement noise (the noise-free pass keeps the calibration, as `deasense table` does)."""
+    from ..cli.commands import NOISE_FREE, SSP_DIR
+    from ..cosim.experiments import VALIDATION
+    from ..cosim.system import run_system
+    from .accuracy import error_figures
+    for label, config in (options or OPTIONS).items():
+        calib, summary = fit_calibration_for(config)
+        params = {**config, **calib}
+        cells = []
+        for extra in ({}, NOISE_FREE):
+            figs = [error_figures(run_system(SSP_DIR / f"{n}.ssp", parameters={**params, **extra}))
+                    for n in VALIDATION]
+            cells.append(" ".join(f"{e.rms:.2f}/{abs(e.peak):.2f}" for e in figs))
+        yield f"| {label} | {cells[0]} | {cells[1]} | {summary['rms_um']:.2f} um |"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m deasense.analysis.best", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -190,7 +223,16 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", type=int, nargs="+", metavar="SEED",
                     help="the four validation runs (cores master, full length) with these noise "
                          "seeds for both configurations: figures and ratios best / paper")
+    ap.add_argument("--options", action="store_true",
+                    help="docs/BEST.md's comparison: each option calibrated on the calibration run, "
+                         "the four validation runs (shipped seeds) with and without noise")
     args = ap.parse_args(argv)
+    if args.options:
+        print("| option | with noise: RMS/peak per run | no noise | calibration residual RMS |")
+        print("|---|---|---|---|")
+        for line in options_table():
+            print(line, flush=True)
+        return 0
     if args.compare:
         for line in compare(args.compare):
             print(line, flush=True)
