@@ -101,7 +101,7 @@ def test_set_values_take_the_declared_type():
     with pytest.raises(UsageError, match="must be an integer"):
         check_overrides(structure, {"amplifier.seed": "7.5"})
     with pytest.raises(UsageError, match="is not one of"):
-        check_overrides(structure, {"estimator.post_filter": "3"})
+        check_overrides(structure, {"estimator.post_filter": "4"})
     with pytest.raises(UsageError, match="finite"):
         check_overrides(structure, {"estimator.mu": "nan"})
 
