@@ -2,12 +2,15 @@
 
 Per sample (v_k, i_k):
 
-1. prefilter F(z) (24)-(26) on y and on every regressor;
+1. prefilter F(z) (24)-(26) on y and on every regressor (with ``tau_hp`` > 0, issue 16, after a
+   first-order high-pass on v and i that removes the slow currents the constant-C regression
+   misreads);
 2. RLS (12) with forgetting factor mu (13) on the regression of the chosen
    model (:mod:`deasense.models`), plain or bounded-covariance form
    (:mod:`deasense.rls`);
 3. extraction of C, R_s (, R_l) from theta (14) -> ``C_raw``;
-4. post filter of the capacitance: comb (29) or notch (28) -> ``C_hat``;
+4. post filter of the capacitance: comb (29), notch (28) or (``post_filter`` = 3, issue 16)
+   the comb followed by a constant-velocity Kalman filter with lead -> ``C_hat``;
 5. calibration map -> ``d_hat`` (:mod:`deasense.calibration`): the paper's cubic polynomial
    or (``calib_map`` = 1, issue 16) the physics map of the cone.
 
@@ -139,7 +142,8 @@ class SelfSensingEstimatorCore(CoreBase):
                "(not estimated)"),
         Signal("Rl_hat", "Ohm", "leakage resistance estimate (model 1), capped at 1e15; 0.0 for "
                "models 2 to 5 (not estimated, R_l = infinity assumed)"),
-        Signal("d_hat", "m", "stroke from C_hat by the calibration map (calib_map: the polynomial or the physics map)"),
+        Signal("d_hat", "m", "stroke from C_hat by the calibration map (calib_map: the polynomial "
+               "or the physics map)"),
         Signal("residual", "V", "a-priori prediction error y' - phi'^T theta_{k-1} of the filtered "
                "regression (0 before the first update)"),
         Signal("rls_resets", "", "number of RLS covariance resets: updates discarded because they "
@@ -363,7 +367,8 @@ def _post_filter(core, c, M, x0):
     """The tail every kernel shares: post filter of C_raw -> C_hat (comb (29), M taps, with an
     exact re-summation once per period so the running sum cannot drift; notch (28); or none),
     then the calibration map -> d_hat.  Arithmetic as filters.Comb / filters.Notch and
-    calibration.polynomial / calibration.physics_map (bit-identical).
+    calibration.polynomial (bit-identical) / calibration.physics_map (to rounding: the tail
+    multiplies by 1/c_ref); post filter 3 is :class:`_CombKalman`.
 
     Returns ``post(C)`` (one call per sample, it sets ``C_raw``, ``C_hat`` and ``d_hat`` on
     the core), ``rest(x)`` (the filter at rest at x, after a hold), and the filter's part of
