@@ -77,6 +77,7 @@ def checkout(rev, folder):
 OPTIONS = {
     "calib_map 1": dict(calib_map=1, c_ref=8.3e-11, calib_a1=5e-3),
     "tau_hp 1.59 ms": dict(tau_hp=1.59e-3),
+    "+ v_clean_tau 5 ms": dict(tau_hp=1.59e-3, v_clean_tau=5e-3),
     "post_filter 3": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3),
 }
 

@@ -134,3 +134,73 @@ def test_a_state_without_the_new_parts_is_refused():
 def json_copy(x):
     import json
     return json.loads(json.dumps(x))
+
+
+def _clean_reference(v, tau, fe=1000.0, Ts=50e-6):
+    """The cleaned injection, written out with numpy complex arithmetic: the second difference
+    of v times 2 e^{-j w k}, averaged cumulatively then exponentially (weight max(1/n, T_s/tau)),
+    divided by the second difference's response (1 - e^{-j w})^2, taken at e^{+j w k}."""
+    w = 2 * np.pi * fe * Ts
+    out = np.zeros(len(v))
+    A = 0j
+    for k in range(1, len(v)):
+        d2 = v[k] - 2 * v[k - 1] + v[k - 2 if k >= 2 else 0]
+        A += max(1.0 / k, Ts / tau) * (2 * d2 * np.exp(-1j * w * k) - A)
+        out[k] = (A / (1 - np.exp(-1j * w)) ** 2 * np.exp(1j * w * k)).real
+    return out
+
+
+def test_clean_voltage_equals_the_estimator_on_the_reference_injection():
+    """v_clean_tau: the same as the high-passed estimator fed with the reference's cleaned
+    injection instead of the measured voltage (and the measured current)."""
+    v, i = _rc(3000)
+    tau_hp, tau = 1.6e-3, 5e-3
+    a = math.exp(-50e-6 / tau_hp)
+    ours = Core(tau_hp=tau_hp, v_clean_tau=tau, **QUIET).process(v, i, t0=0.0, outputs=("C_hat", "Rs_hat"))
+    vin = _clean_reference(v, tau)
+    hv = lfilter([a, -a], [1.0, -a], vin)
+    hi = lfilter([a, -a], [1.0, -a], i - i[0])
+    ref = Core(**QUIET).process(hv, hi, t0=0.0, outputs=("C_hat", "Rs_hat"))
+    for name in ("C_hat", "Rs_hat"):
+        assert np.allclose(ours[name][200:], ref[name][200:], rtol=1e-7, atol=0.0), name
+
+
+def test_clean_voltage_removes_the_voltage_noise():
+    """A steady injection with voltage noise only: the cleaned regressor leaves a fifth of the
+    noise in C_hat that the measured voltage does (measured 0.22x).  The mean moves by 0.5 %:
+    the average's ripple at 2 f_e leaves a fixed conjugate part in the injection phasor, a
+    constant factor on C that the calibration absorbs like model 2's own."""
+    rng = np.random.default_rng(5)
+    n, Ts, w = 20000, 50e-6, 2 * np.pi * 1000
+    t = np.arange(n) * Ts
+    C, Rs = 1.2e-10, 1.2e6
+    I = 100 / complex(Rs, -1 / (w * C))
+    v = 300 + 100 * np.sin(w * t) + 0.3 * rng.standard_normal(n)
+    i = np.abs(I) * np.sin(w * t + np.angle(I))
+    kw = dict(tau_hp=1.6e-3, **QUIET)
+    raw = np.array(Core(**kw).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"][5000:])
+    clean = np.array(Core(v_clean_tau=10e-3, **kw).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"][5000:])
+    assert clean.std() < 0.3 * raw.std()
+    assert abs(clean.mean() / raw.mean() - 1) < 1e-2
+
+
+@pytest.mark.parametrize("kw,name", [(dict(v_clean_tau=1e-2), "v_clean_tau"),
+                                     (dict(v_clean_tau=1e-2, tau_hp=1e-3, f_e=600.0, comb_fractional=1),
+                                      "v_clean_tau"),
+                                     (dict(v_clean_tau=-1.0, tau_hp=1e-3), "v_clean_tau")])
+def test_clean_refusals(kw, name):
+    with pytest.raises(ParameterError, match=name):
+        Core(**kw)
+
+
+def test_clean_state_round_trip():
+    import json
+    v, i = _rc(3000)
+    kw = dict(tau_hp=1.6e-3, v_clean_tau=1e-2, post_filter=3)
+    e = Core(**kw)
+    e.process(v[:1234], i[:1234], t0=0.0)
+    st = json.loads(json.dumps(e.get_state()))
+    first = e.process(v[1234:], i[1234:])
+    fresh = Core(**kw)
+    fresh.set_state(st)
+    assert fresh.process(v[1234:], i[1234:]) == first

@@ -34,6 +34,8 @@ import numpy as np
 #: regression (model 2, mu 0.7, prefilter 250 us, comb M = 20), with
 #: * a 100 Hz high-pass on v and i ahead of the prefilter (tau_hp = 1.59 ms): the regression
 #:   no longer reads the slow actuation and C-dot v currents as capacitance;
+#: * the voltage regressor cleaned of the voltage channel's noise: the injection alone, from its
+#:   phasor averaged over 5 ms (v_clean_tau; the injection's amplitude and phase are stationary);
 #: * a constant-velocity Kalman filter after the comb whose output leads by 0.8 ms (the
 #:   comb's, prefilter's and RLS's delay), post_filter 3;
 #: * the physics calibration map of the cone (calib_map 1).
@@ -43,6 +45,7 @@ CONFIG = {
     "estimator.tau_f": 250e-6,
     "estimator.f_e": 1000.0,
     "estimator.tau_hp": 1.59e-3,
+    "estimator.v_clean_tau": 5e-3,
     "estimator.post_filter": 3,
     "estimator.kf_rate": 241.0,
     "estimator.kf_lead": 0.8e-3,
@@ -192,7 +195,12 @@ OPTIONS = {
     "post_filter 3 (kf_rate 241/s, kf_lead 0.8 ms) + physics map, no high-pass": {
         "estimator.post_filter": 3, "estimator.kf_rate": 241.0, "estimator.kf_lead": 0.8e-3,
         "estimator.calib_map": 1},
-    "best = tau_hp + post_filter 3 + physics map": CONFIG,
+    "tau_hp + post_filter 3 + physics map (no v_clean)": {
+        "estimator.tau_hp": 1.59e-3, "estimator.post_filter": 3, "estimator.kf_rate": 241.0,
+        "estimator.kf_lead": 0.8e-3, "estimator.calib_map": 1},
+    "tau_hp + v_clean_tau 5 ms + physics map (comb, no Kalman filter)": {
+        "estimator.tau_hp": 1.59e-3, "estimator.v_clean_tau": 5e-3, "estimator.calib_map": 1},
+    "best = tau_hp + v_clean_tau + post_filter 3 + physics map": CONFIG,
 }
 
 

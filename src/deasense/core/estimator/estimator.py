@@ -81,6 +81,12 @@ class SelfSensingEstimatorCore(CoreBase):
               "prefilter (models 2 and 5; issue 16): removes the slow actuation current and the "
               "C-dot v current that the constant-C regression (20) misreads as capacitance; "
               "0 disables it (the paper)", 0.0, 1.0),
+        Param("v_clean_tau", 0.0, "s", "with tau_hp > 0: the voltage regressor is the sensing "
+              "injection alone, its phasor at f_e averaged over this time (the second difference "
+              "of v demodulated; a cumulative average until then), instead of the measured "
+              "voltage: the injection's amplitude and phase are stationary, so this removes the "
+              "voltage channel's noise (issue 16); 0 uses the measured voltage (the paper)",
+              0.0, 10.0),
         Param("kf_rate", 241.0, "1/s", "post_filter 3: the Kalman filter's motion model: the "
               "random acceleration of C has the spectral density kf_rate^3 times the variance of the "
               "comb output it filters (only that ratio sets the gains; larger follows faster, "
@@ -172,6 +178,12 @@ class SelfSensingEstimatorCore(CoreBase):
         if p["tau_hp"] > 0.0 and p["model"] not in (2, 5):
             raise ParameterError(f"parameter tau_hp = {p['tau_hp']!r} s needs model 2 or 5 (the RC "
                                  f"series regressions), got model {p['model']}; use tau_hp = 0")
+        if p["v_clean_tau"] > 0.0 and not p["tau_hp"] > 0.0:
+            raise ParameterError(f"parameter v_clean_tau = {p['v_clean_tau']!r} s needs the high-pass "
+                                 f"(tau_hp > 0), whose phase the cleaned injection is given")
+        if p["v_clean_tau"] > 0.0 and self._frac is not None:
+            raise ParameterError(f"parameter v_clean_tau = {p['v_clean_tau']!r} s needs an integer "
+                                 f"M = 1/(T_s f_e), got {m:.9g}")
         if p["post_filter"] == 3 and self._frac is not None:
             raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                                  f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
@@ -343,6 +355,7 @@ def _common(p, M):
                 calib=(p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]),
                 cmap=p["calib_map"], kf_q=p["kf_rate"] ** 3, kf_lead=p["kf_lead"],
                 ah=math.exp(-Ts / p["tau_hp"]) if p["tau_hp"] > 0.0 else 0.0,
+                vclean=Ts / p["v_clean_tau"] if p["v_clean_tau"] > 0.0 else 0.0,
                 theta=theta_of(p["model"], p["C_init"], p["Rs_init"], p["Rl_init"], Ts, p["f_e"]),
                 tol2=tol * tol, rt2=TIME_TOL_TIME * TIME_TOL_TIME, e_min=e_min,
                 nclip=p["clip_run"] - 1 if p["clip_run"] > 0 else NO_CLIP)
@@ -591,6 +604,18 @@ def _kernel_rc(core, p, M, t0):
     hp = ah > 0.0
     hv = hc = 0.0                  # high-passed v [V], i [A]
     lv = lc = 0.0                  # their last inputs
+    # v_clean_tau (issue 16): the injection's phasor from the demodulated second difference of v
+    bmin = c["vclean"]
+    clean = bmin > 0.0
+    wk = 2.0 * math.pi * p["f_e"] * Ts
+    cosT = [math.cos(wk * k) for k in range(M)]
+    sinT = [math.sin(wk * k) for k in range(M)]
+    g = 1.0 / (1.0 - complex(math.cos(wk), -math.sin(wk))) ** 2
+    gr, gi = g.real, g.imag
+    ph = 0                         # phase index k mod M of this sample
+    Ar = Ai = 0.0                  # averaged phasor of 2 d2v e^{-j w k} [V]
+    v1 = v2 = 0.0                  # the last two measured voltages [V]
+    ncnt = 0                       # samples averaged so far (cumulative start)
     R0 = R_SCALE
     hR0 = 0.5 * R_SCALE
     C0 = p["C_init"]
@@ -620,15 +645,18 @@ def _kernel_rc(core, p, M, t0):
     def step(t, h, v, i):
         nonlocal tn, primed, fv, fi, t1, t2, P11, P12, P22, C, n_reset
         nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl, hv, hc, lv, lc
+        nonlocal ph, Ar, Ai, v1, v2, ncnt
         dt = t - tn
         if not (lo <= h <= hi and dt * dt <= tol2 + rt2 * tn * tn and (v - v + i - i) == 0.0):
             _refuse(t, h, v, i, Ts, tn)
         tn = t + h
         if not primed:
             if hp:                 # the high-pass at rest at this sample: output 0
-                lv = v
+                lv = 0.0 if clean else v
                 lc = i
                 fv = fi = 0.0
+                v1 = v2 = v
+                ph = 1
             else:
                 fv = v
                 fi = i * R0
@@ -651,9 +679,26 @@ def _kernel_rc(core, p, M, t0):
             ncl = nclip if mon.armed else NO_CLIP
         # prefilter (24)-(26) on v and i; y' and phi' follow exactly (module doc)
         if hp:                     # issue 16: slow currents removed ahead of the prefilter
-            hv = ah * (hv + v - lv)
+            if clean:              # the injection alone, from its averaged phasor
+                d2 = v - 2.0 * v1 + v2
+                v2 = v1
+                v1 = v
+                co = cosT[ph]
+                si = sinT[ph]
+                ncnt += 1
+                bb = bmin if ncnt * bmin >= 1.0 else 1.0 / ncnt
+                Ar += bb * (2.0 * d2 * co - Ar)
+                Ai += bb * (-2.0 * d2 * si - Ai)
+                ph += 1
+                if ph == M:
+                    ph = 0
+                vin = (Ar * gr - Ai * gi) * co - (Ar * gi + Ai * gr) * si
+                hv = ah * (hv + vin - lv)
+                lv = vin
+            else:
+                hv = ah * (hv + v - lv)
+                lv = v
             hc = ah * (hc + i - lc)
-            lv = v
             lc = i
             fvn = fv + b * (hv - fv)
             p1 = fi + b * (hc * R0 - fi)
@@ -740,12 +785,16 @@ def _kernel_rc(core, p, M, t0):
               "excitation": _monitor_state(jp, ee, flat, ifl, nf, il, ex, mon)}
         if hp:
             st["high_pass"] = [hv, hc, lv, lc]
+        if clean:
+            st["v_clean"] = [ph, Ar, Ai, v1, v2, ncnt]
         return st
 
     def put(st):
         nonlocal tn, primed, fv, fi, t1, t2, P11, P12, P22, C, n_reset
         nonlocal jp, ee, flat, ifl, nf, il, ex, edrop, ncl, hv, hc, lv, lc
+        nonlocal ph, Ar, Ai, v1, v2, ncnt
         th = _floats(st["theta"], 2, "theta")
+        cst = _floats(st["v_clean"], 6, "v_clean") if clean else None
         hst = _floats(st["high_pass"], 4, "high_pass") if hp else None
         P = _floats(st["P"], 3, "P")
         pst = post_check(st)
@@ -755,6 +804,8 @@ def _kernel_rc(core, p, M, t0):
         P11, P12, P22 = P
         if hp:
             hv, hc, lv, lc = hst
+        if clean:
+            ph, Ar, Ai, v1, v2, ncnt = int(cst[0]) % M, cst[1], cst[2], cst[3], cst[4], int(cst[5])
         C = float(st["C_raw"])
         post_put(pst)
         n_reset = int(st["n_reset"])
