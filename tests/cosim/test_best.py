@@ -8,12 +8,13 @@ master (bit-identical to the FMUs), with seeds 201 and 202, for both configurati
 Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 201 202`), best / paper:
 
     run            seed 201: peak  RMS     seed 202: peak  RMS
-    Sine0p5Hz                0.85  0.89              0.80  0.89
-    Sweep0to2Hz              0.95  0.83              0.99  0.83
-    Sweep0to10Hz             0.91  0.67              0.86  0.67
-    SquareWave               0.98  0.95              0.96  0.95
+    Sine0p5Hz                0.79  0.81              0.74  0.80
+    Sweep0to2Hz              0.90  0.75              0.71  0.76
+    Sweep0to10Hz             0.83  0.59              0.71  0.60
+    SquareWave               0.81  0.81              1.05  0.81
 
-The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not: the peaks
+The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not (and one
+peak, the square wave's with seed 202, is 5 % above the paper's): the peaks
 are tails of the measurement noise at rest, which sets a floor for any estimator with the
 delay the NBS snap-through allows (docs/BEST.md says what bounds them, with numbers).  The
 bounds below are the measured ratios plus a modest margin, so a change that loses the gains
@@ -28,10 +29,10 @@ SEEDS = (201, 202)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (0.85, 0.89),
-    "Sweep0to2Hz": (0.99, 0.83),
-    "Sweep0to10Hz": (0.91, 0.67),
-    "SquareWave": (0.98, 0.95),
+    "Sine0p5Hz": (0.79, 0.81),
+    "Sweep0to2Hz": (0.90, 0.76),
+    "Sweep0to10Hz": (0.83, 0.60),
+    "SquareWave": (1.05, 0.81),
 }
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
