@@ -88,6 +88,7 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
 
 
 def config_digest(config: dict = CONFIG) -> str:
+    """A short hash of a configuration (part of the shipped file's fingerprint)."""
     return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -224,6 +225,7 @@ def options_table(options=None):
 
 
 def main(argv=None) -> int:
+    """`python -m deasense.analysis.best`: --write, --check, --compare SEEDS, --options."""
     ap = argparse.ArgumentParser(prog="python -m deasense.analysis.best", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true", help="fit and write ssp/src/best.ssv")

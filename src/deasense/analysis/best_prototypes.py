@@ -25,6 +25,7 @@ RUNS = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
 
 
 def record(name, quiet=False):
+    """v_meas, i_meas and the stroke of one run (cores master), with or without noise."""
     from ..cli.commands import SSP_DIR
     from ..cosim.system import run_system
     p = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0} if quiet else {}
@@ -43,6 +44,7 @@ def paper_chain(D, **kw):
 
 
 def fir(x, w):
+    """Causal FIR of x with weights w (newest first); the first len(w) samples pass through."""
     y = np.convolve(x, w)[:x.size]
     y[:len(w)] = x[:len(w)]
     return y
@@ -71,6 +73,7 @@ def lockin(D, N=40):
 
 
 def figures(D, d_hat, settle=0.05):
+    """RMS and peak of d_hat - d in % of the stroke range after the settling time."""
     k = D["t"] >= D["t"][0] + settle
     s = D["d"][k].max() - D["d"][k].min()
     e = (d_hat[k] - D["d"][k]) / s * 100
@@ -89,6 +92,7 @@ OPTIONS = {
 
 
 def main():
+    """Print the prototype rows of docs/BEST.md."""
     data = {(n, q): record(n, q) for n in ("Calibration",) + RUNS for q in (False, True)}
     for label, (pipe, cmap) in OPTIONS.items():
         cells = []
