@@ -204,3 +204,102 @@ def test_clean_state_round_trip():
     fresh = Core(**kw)
     fresh.set_state(st)
     assert fresh.process(v[1234:], i[1234:]) == first
+
+
+def _adaptive_reference(y, Ts, rate, rest, v0, tau, lead, x0, P0=1e6):
+    """kf_rest_rate > 0: a fixed-rate textbook filter gives the motion indicator |c_dot / y|,
+    averaged by scipy's first-order filter; it schedules a second textbook filter's rate."""
+    F = np.array([[1.0, Ts], [0.0, 1.0]])
+    G = np.array([[Ts ** 3 / 3, Ts ** 2 / 2], [Ts ** 2 / 2, Ts]])
+    H = np.array([[1.0, 0.0]])
+
+    def run(rates):
+        x, P, out, vel = np.array([x0, 0.0]), np.eye(2) * P0, [], []
+        for yk, r in zip(y, rates):
+            x = F @ x
+            P = F @ P @ F.T + r ** 3 * G
+            K = P @ H.T / (H @ P @ H.T + 1.0)
+            x = x + (K * (yk - H @ x)).ravel()
+            P = (np.eye(2) - K @ H) @ P
+            out.append(x[0] + lead * x[1])
+            vel.append(x[1])
+        return np.array(out), np.array(vel)
+
+    _, vel = run(np.full(len(y), rate))
+    a = Ts / tau
+    m = lfilter([a], [1.0, a - 1.0], np.abs(vel / y))
+    return run(rest + (rate - rest) * np.minimum(1.0, m / v0))[0]
+
+
+def _rc_steps(n=8000, Ts=50e-6, seed=5):
+    """The series RC of _rc with C at rest, then a fast 30 % rise (a snap-through), then rest."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * Ts
+    C = 1.1e-10 * (1 + 0.3 * np.clip((t - 0.15) / 0.03, 0.0, 1.0))
+    w = 2 * np.pi * 1000
+    q = C * (300 + 100 * np.sin(w * t))
+    v = 300 + 100 * np.sin(w * t) + 0.3 * rng.standard_normal(n)
+    i = np.gradient(q, Ts) + 0.2e-6 * rng.standard_normal(n)
+    return v, i, C
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(tau_hp=1.6e-3, calib_map=1, c_ref=9e-11, calib_a1=5e-3)])
+def test_adaptive_kalman_equals_a_numpy_reference_on_the_comb_output(kw):
+    v, i, _ = _rc_steps()
+    rate, rest, v0, tau, lead = 241.0, 40.0, 3.0, 5e-3, 0.8e-3
+    comb = Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"]
+    ours = Core(post_filter=3, kf_rate=rate, kf_lead=lead, kf_rest_rate=rest, kf_motion=v0,
+                kf_motion_tau=tau, **kw).process(v, i, t0=0.0, outputs=("C_hat", "C_raw"))
+    ref = _adaptive_reference(np.array(comb[1:]), 50e-6, rate, rest, v0, tau, lead,
+                              Core().params["C_init"])
+    assert np.allclose(ours["C_hat"][1:], ref, rtol=1e-9, atol=0.0)
+    assert ours["C_raw"] == Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_raw",))["C_raw"]
+
+
+def test_adaptive_kalman_smooths_at_rest_and_pays_at_the_onset():
+    """What it is for, and its price: half the noise of the fixed rate while C is at rest; at
+    the onset of a fast 30 % rise the indicator needs a few ms to reach kf_rate, so the
+    excess error in the rise (over the model's constant bias, the same for both) is larger
+    (measured 1.98 % against 1.07 % of C): bounded here at 2.5x."""
+    v, i, C = _rc_steps(12000)
+    fixed = np.array(Core(post_filter=3, kf_lead=0.8e-3).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"])
+    adapt = np.array(Core(post_filter=3, kf_lead=0.8e-3, kf_rest_rate=40.0).process(
+        v, i, t0=0.0, outputs=("C_hat",))["C_hat"])
+    C = np.concatenate([[C[0]], C[:-1]])            # the output after sample k is row k + 1
+    k = lambda t: int(round(t / 50e-6))
+    ef, ea = fixed / C - 1, adapt / C - 1
+    bias = np.median(ef[k(0.08):k(0.15)])
+    assert abs(np.median(ea[k(0.08):k(0.15)]) - bias) < 2e-4
+    for part in (slice(k(0.08), k(0.15)), slice(k(0.45), None)):
+        assert np.std(ea[part]) < 0.6 * np.std(ef[part])
+    snap = slice(k(0.15), k(0.21))
+    assert np.max(np.abs(ea[snap] - bias)) < 2.5 * np.max(np.abs(ef[snap] - bias))
+
+
+@pytest.mark.parametrize("kw,name", [
+    (dict(kf_rest_rate=40.0), "kf_rest_rate"), (dict(kf_rest_rate=40.0, post_filter=1), "kf_rest_rate"),
+    (dict(post_filter=3, kf_rest_rate=300.0), "kf_rest_rate"),
+    (dict(post_filter=3, kf_rest_rate=-1.0), "kf_rest_rate"),
+    (dict(post_filter=3, kf_rest_rate=40.0, kf_motion=0.0), "kf_motion"),
+    (dict(post_filter=3, kf_rest_rate=40.0, kf_motion_tau=1e-5), "kf_motion_tau"),
+    (dict(post_filter=3, kf_rest_rate=float("nan")), "kf_rest_rate")])
+def test_adaptive_refusals(kw, name):
+    with pytest.raises(ParameterError, match=name):
+        Core(**kw)
+
+
+def test_adaptive_state_round_trip_and_off_is_bit_identical():
+    import json
+    v, i, _ = _rc_steps(5000)
+    kw = dict(tau_hp=1.6e-3, post_filter=3, kf_rest_rate=40.0, calib_map=1, c_ref=9e-11)
+    e = Core(**kw)
+    e.process(v[:3111], i[:3111], t0=0.0)
+    st = json.loads(json.dumps(e.get_state()))
+    first = e.process(v[3111:], i[3111:])
+    fresh = Core(**kw)
+    fresh.set_state(st)
+    assert fresh.process(v[3111:], i[3111:]) == first
+    with pytest.raises(ParameterError, match="kalman"):
+        Core(tau_hp=1.6e-3, post_filter=3, calib_map=1, c_ref=9e-11).set_state(st)
+    off = Core(post_filter=3, kf_rest_rate=0.0).process(v, i, t0=0.0)
+    assert off == Core(post_filter=3).process(v, i, t0=0.0)

@@ -94,6 +94,17 @@ class SelfSensingEstimatorCore(CoreBase):
         Param("kf_lead", 0.475e-3, "s", "post_filter 3: the output is the Kalman filter's C plus "
               "kf_lead times its rate, compensating the delay of the chain ahead of it (the comb's "
               "group delay (M - 1) T_s / 2 is 0.475 ms at the defaults)", 0.0, 0.1),
+        Param("kf_rest_rate", 0.0, "1/s", "post_filter 3: adaptive motion model (issue 16): "
+              "the Kalman filter's rate is kf_rest_rate while C is at rest and rises linearly to "
+              "kf_rate with the motion indicator (kf_motion); it averages longer at rest and keeps "
+              "kf_rate's bandwidth in the snap-through; 0 disables it (the fixed rate kf_rate)",
+              0.0, 1e6),
+        Param("kf_motion", 3.0, "1/s", "kf_rest_rate > 0: the motion indicator at which the "
+              "rate reaches kf_rate; the indicator is |dC/dt| / C of a second Kalman filter at "
+              "the fixed rate kf_rate on the same comb output, averaged over kf_motion_tau",
+              1e-6, 1e6),
+        Param("kf_motion_tau", 5e-3, "s", "kf_rest_rate > 0: time constant of the first-order "
+              "average of the motion indicator (at least T_s)", 1e-9, 10.0),
         Param("comb_fractional", 0, "", "non-integer M = 1/(T_s f_e) (600 Hz at 20 kHz: 33.33): "
               "0 refused; 1 the comb gets a fractional tap (filters.FractionalComb; model 5's "
               "prewarping uses f_e as given; the notch still needs an integer M)", 0, 1,
@@ -184,6 +195,17 @@ class SelfSensingEstimatorCore(CoreBase):
         if p["v_clean_tau"] > 0.0 and self._frac is not None:
             raise ParameterError(f"parameter v_clean_tau = {p['v_clean_tau']!r} s needs an integer "
                                  f"M = 1/(T_s f_e), got {m:.9g}")
+        if p["kf_rest_rate"] > 0.0:
+            if p["post_filter"] != 3:
+                raise ParameterError(f"parameter kf_rest_rate = {p['kf_rest_rate']!r} 1/s needs "
+                                     f"post_filter = 3 (comb + Kalman filter), got "
+                                     f"{p['post_filter']}")
+            if p["kf_rest_rate"] > p["kf_rate"]:
+                raise ParameterError(f"parameter kf_rest_rate = {p['kf_rest_rate']!r} 1/s must not "
+                                     f"exceed kf_rate = {p['kf_rate']!r} 1/s")
+            if p["kf_motion_tau"] < p["T_s"]:
+                raise ParameterError(f"parameter kf_motion_tau = {p['kf_motion_tau']!r} s must be at "
+                                     f"least T_s = {p['T_s']!r} s")
         if p["post_filter"] == 3 and self._frac is not None:
             raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                                  f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
@@ -354,6 +376,8 @@ def _common(p, M):
                 notch=notch, icref=1.0 / p["c_ref"],
                 calib=(p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]),
                 cmap=p["calib_map"], kf_q=p["kf_rate"] ** 3, kf_lead=p["kf_lead"],
+                kf_rest=p["kf_rest_rate"], kf_fast=p["kf_rate"], kf_v0=p["kf_motion"],
+                kf_am=p["T_s"] / p["kf_motion_tau"],
                 ah=math.exp(-Ts / p["tau_hp"]) if p["tau_hp"] > 0.0 else 0.0,
                 vclean=Ts / p["v_clean_tau"] if p["v_clean_tau"] > 0.0 else 0.0,
                 theta=theta_of(p["model"], p["C_init"], p["Rs_init"], p["Rl_init"], Ts, p["f_e"]),
@@ -487,7 +511,7 @@ def _post_filter(core, c, M, x0):
     def check(st):
         return (_floats(st["ring"], M, "ring"), int(st["j"]), float(st["comb_sum"]),
                 _floats(st["notch"], 2, "notch"),
-                _floats(st["kalman"], 7, "kalman") if pf == 3 else None)
+                _floats(st["kalman"], kal.size, "kalman") if pf == 3 else None)
 
     def put(checked):
         nonlocal j, sc, s1, s2
@@ -517,6 +541,11 @@ class _CombKalman:
     P0 = 1e6   # initial variance of c in units of the measurement variance (c follows y at once)
 
     def __init__(self, core, c, M, ring, x0):
+        if c["kf_rest"] > 0.0:
+            self.size = 13
+            self._adaptive(core, c, M, ring, x0)
+            return
+        self.size = 7
         Ts, q, lead = c["Ts"], c["kf_q"], c["kf_lead"]
         q11, q12, q22 = q * Ts ** 3 / 3.0, q * Ts ** 2 / 2.0, q * Ts
         icref = c["icref"]
@@ -569,6 +598,90 @@ class _CombKalman:
             xc, xv, P11, P12, P22 = (float(a) for a in v[:5])
             j = int(v[5])
             sc = float(v[6])
+
+        self.step, self.get, self.put = step, get, put
+
+    def _adaptive(self, core, c, M, ring, x0):
+        """kf_rest_rate > 0 (issue 16, docs/BEST.md): the rate of the filter above is scheduled
+        per sample, r_k = r_rest + (r_fast - r_rest) min(1, m_k / kf_motion), q_k = r_k^3, on a
+        motion indicator m_k = m_{k-1} + a (|c_dot_f / y_k| - m_{k-1}), a = T_s / kf_motion_tau,
+        from a second filter (c_f, c_dot_f) at the fixed rate r_fast = kf_rate on the same comb
+        output y_k (its velocity, not the scheduled filter's own, so that the detection does not
+        wait for the slow filter).  At rest the output averages over ~1/r_rest (the current
+        channel's noise tails were the peaks), in a snap-through it has kf_rate's bandwidth."""
+        Ts, lead = c["Ts"], c["kf_lead"]
+        rf, rr, iv0, am = c["kf_fast"], c["kf_rest"], 1.0 / c["kf_v0"], c["kf_am"]
+        dr = rf - rr
+        qf = rf ** 3
+        f11, f12, f22 = qf * Ts ** 3 / 3.0, qf * Ts ** 2 / 2.0, qf * Ts
+        t3, t2 = Ts ** 3 / 3.0, Ts ** 2 / 2.0
+        icref = c["icref"]
+        a0, a1, a2, a3 = c["calib"]
+        phys = c["cmap"] == 1
+        sqrt = math.sqrt
+        invM = 1.0 / M
+        P0 = self.P0
+        self.rest_state = lambda x: [x, 0.0, P0, 0.0, P0, 0, fsum(ring), x, 0.0, P0, 0.0, P0, 0.0]
+        xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m = self.rest_state(x0)
+
+        def step(C):
+            nonlocal xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m
+            sc += C - ring[j]
+            ring[j] = C
+            j += 1
+            if j == M:
+                j = 0
+                sc = fsum(ring)
+            yk = sc * invM
+            # the fixed-rate filter (the motion indicator)
+            fc += Ts * fv
+            F11 += Ts * (2.0 * F12 + Ts * F22) + f11
+            F12 += Ts * F22 + f12
+            F22 += f22
+            s = 1.0 / (F11 + 1.0)
+            k1 = F11 * s
+            k2 = F12 * s
+            e = yk - fc
+            fc += k1 * e
+            fv += k2 * e
+            F22 -= k2 * F12
+            F12 -= k1 * F12
+            F11 -= k1 * F11
+            m += am * ((abs(fv / yk) if yk > 0.0 else 1e300) - m)
+            w = m * iv0
+            r = rf if w >= 1.0 else rr + dr * w
+            q = r * r * r
+            # the scheduled filter
+            xc += Ts * xv
+            P11 += Ts * (2.0 * P12 + Ts * P22) + q * t3
+            P12 += Ts * P22 + q * t2
+            P22 += q * Ts
+            s = 1.0 / (P11 + 1.0)
+            k1 = P11 * s
+            k2 = P12 * s
+            e = yk - xc
+            xc += k1 * e
+            xv += k2 * e
+            P22 -= k2 * P12
+            P12 -= k1 * P12
+            P11 -= k1 * P11
+            Ch = xc + lead * xv
+            x = Ch * icref - 1.0
+            if phys:
+                x = sqrt(x) if x > 0.0 else 0.0
+            core.C_hat = Ch
+            core.C_raw = C
+            core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
+
+        def get():
+            return [xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m]
+
+        def put(v):
+            nonlocal xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m
+            xc, xv, P11, P12, P22 = (float(a) for a in v[:5])
+            j = int(v[5])
+            sc = float(v[6])
+            fc, fv, F11, F12, F22, m = (float(a) for a in v[7:13])
 
         self.step, self.get, self.put = step, get, put
 
