@@ -79,6 +79,8 @@ OPTIONS = {
     "tau_hp 1.59 ms": dict(tau_hp=1.59e-3),
     "+ v_clean_tau 5 ms": dict(tau_hp=1.59e-3, v_clean_tau=5e-3),
     "post_filter 3": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3),
+    "post_filter 3 + kf_rest_rate 40": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
+                                            kf_rest_rate=40.0, kf_motion=3.0, kf_motion_tau=5e-3),
 }
 
 

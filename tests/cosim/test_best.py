@@ -3,36 +3,36 @@ nothing was tuned on.
 
 Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with its shipped
 seed (4) only (docs/BEST.md).  Here the four validation runs, full length, on the cores
-master (bit-identical to the FMUs), with seeds 201 and 202, for both configurations.
+master (bit-identical to the FMUs), with seeds 301 and 302, for both configurations (201 and
+202 were looked at for the configuration before the adaptive Kalman rate, kf_rest_rate).
 
-Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 201 202`), best / paper:
+Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 301 302`), best / paper:
 
-    run            seed 201: peak  RMS     seed 202: peak  RMS
-    Sine0p5Hz                0.79  0.81              0.74  0.80
-    Sweep0to2Hz              0.90  0.75              0.71  0.76
-    Sweep0to10Hz             0.83  0.59              0.71  0.60
-    SquareWave               0.81  0.81              1.05  0.81
+    run            seed 301: peak  RMS     seed 302: peak  RMS
+    Sine0p5Hz                0.85  0.63              0.74  0.62
+    Sweep0to2Hz              0.81  0.61              0.72  0.63
+    Sweep0to10Hz             0.73  0.58              0.76  0.59
+    SquareWave               0.63  0.55              0.73  0.56
 
-The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not (and one
-peak, the square wave's with seed 202, is 5 % above the paper's): the peaks
-are tails of the measurement noise at rest, which sets a floor for any estimator with the
-delay the NBS snap-through allows (docs/BEST.md says what bounds them, with numbers).  The
-bounds below are the measured ratios plus a modest margin, so a change that loses the gains
-fails here.
+The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not: the peaks
+are tails of the measurement noise and the onsets of the snap-throughs, which set a floor
+for any estimator with the delay the NBS snap-through allows (docs/BEST.md says what bounds
+them, with numbers).  The bounds below are the measured ratios plus a modest margin, so a
+change that loses the gains fails here.
 """
 import pytest
 
 from deasense.analysis.accuracy import error_figures
 from deasense.cosim.system import run_system
 
-SEEDS = (201, 202)
+SEEDS = (301, 302)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (0.79, 0.81),
-    "Sweep0to2Hz": (0.90, 0.76),
-    "Sweep0to10Hz": (0.83, 0.60),
-    "SquareWave": (1.05, 0.81),
+    "Sine0p5Hz": (0.85, 0.63),
+    "Sweep0to2Hz": (0.81, 0.63),
+    "Sweep0to10Hz": (0.76, 0.59),
+    "SquareWave": (0.73, 0.56),
 }
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02

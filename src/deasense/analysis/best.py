@@ -38,6 +38,8 @@ import numpy as np
 #:   phasor averaged over 5 ms (v_clean_tau; the injection's amplitude and phase are stationary);
 #: * a constant-velocity Kalman filter after the comb whose output leads by 0.8 ms (the
 #:   comb's, prefilter's and RLS's delay), post_filter 3;
+#: * that filter's rate adaptive: 40 1/s (~25 ms of averaging) while its fixed-rate twin says C is
+#:   at rest, rising to 241 1/s with |dC/dt| / C up to 3 /s (averaged over 5 ms; kf_rest_rate);
 #: * the physics calibration map of the cone (calib_map 1).
 CONFIG = {
     "estimator.model": 2,
@@ -49,6 +51,9 @@ CONFIG = {
     "estimator.post_filter": 3,
     "estimator.kf_rate": 241.0,
     "estimator.kf_lead": 0.8e-3,
+    "estimator.kf_rest_rate": 40.0,
+    "estimator.kf_motion": 3.0,
+    "estimator.kf_motion_tau": 5e-3,
     "estimator.calib_map": 1,
 }
 
@@ -201,7 +206,10 @@ OPTIONS = {
         "estimator.kf_lead": 0.8e-3, "estimator.calib_map": 1},
     "tau_hp + v_clean_tau 5 ms + physics map (comb, no Kalman filter)": {
         "estimator.tau_hp": 1.59e-3, "estimator.v_clean_tau": 5e-3, "estimator.calib_map": 1},
-    "best = tau_hp + v_clean_tau + post_filter 3 + physics map": CONFIG,
+    "tau_hp + v_clean_tau + post_filter 3 (fixed rate) + physics map (the best before kf_rest_rate)": {
+        k: v for k, v in CONFIG.items() if k not in ("estimator.kf_rest_rate", "estimator.kf_motion",
+                                                     "estimator.kf_motion_tau")},
+    "best = tau_hp + v_clean_tau + post_filter 3 with kf_rest_rate 40 + physics map": CONFIG,
 }
 
 

@@ -100,8 +100,9 @@ class SelfSensingEstimatorCore(CoreBase):
               "kf_rate's bandwidth in the snap-through; 0 disables it (the fixed rate kf_rate)",
               0.0, 1e6),
         Param("kf_motion", 3.0, "1/s", "kf_rest_rate > 0: the motion indicator at which the "
-              "rate reaches kf_rate; the indicator is |dC/dt| / C of a second Kalman filter at "
-              "the fixed rate kf_rate on the same comb output, averaged over kf_motion_tau",
+              "rate reaches kf_rate; the indicator is the magnitude of dC/dt over C from a second "
+              "Kalman filter at the fixed rate kf_rate on the same comb output, averaged over "
+              "kf_motion_tau",
               1e-6, 1e6),
         Param("kf_motion_tau", 5e-3, "s", "kf_rest_rate > 0: time constant of the first-order "
               "average of the motion indicator (at least T_s)", 1e-9, 10.0),
