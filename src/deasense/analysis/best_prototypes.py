@@ -7,6 +7,7 @@ offline.  Each prototype maps (v, i) to C_hat; the calibration map of the option
 on the calibration run's C_hat and applied to the validation runs, as for the shipped ones.
 
     python -m deasense.analysis.best_prototypes      # prints the docs/BEST.md prototype lines
+    python -m deasense.analysis.best_prototypes --adaptive   # the Kalman rate schedules
 
 Prototypes: a longer comb (P sensing periods), delay compensation by the least-squares line
 through the last N comb outputs evaluated ahead of the comb's group delay, and the windowed
@@ -91,10 +92,89 @@ OPTIONS = {
 }
 
 
-def main():
-    """Print the prototype rows of docs/BEST.md."""
+def scheduled_kalman(y, rates, lead=0.8e-3, P0=1e6):
+    """Post filter 3's constant-velocity Kalman filter on y (measurement variance 1) with a
+    per-sample rate (q_k = rates_k^3); returns (output c + lead c_dot, c_dot)."""
+    out, vel = np.empty(y.size), np.empty(y.size)
+    xc, xv, P11, P12, P22 = float(y[0]), 0.0, P0, 0.0, P0
+    t2, t3 = TS * TS / 2.0, TS ** 3 / 3.0
+    for k in range(y.size):
+        q = float(rates[k]) ** 3
+        xc += TS * xv
+        P11 += TS * (2.0 * P12 + TS * P22) + q * t3
+        P12 += TS * P22 + q * t2
+        P22 += q * TS
+        s = 1.0 / (P11 + 1.0)
+        k1, k2 = P11 * s, P12 * s
+        e = y[k] - xc
+        xc += k1 * e
+        xv += k2 * e
+        P22 -= k2 * P12
+        P12 -= k1 * P12
+        P11 -= k1 * P11
+        out[k], vel[k] = xc + lead * xv, xv
+    return out, vel
+
+
+def _held(m, n):
+    """m stays true for n samples after each sample where it was true (causal)."""
+    last = np.maximum.accumulate(np.where(m, np.arange(m.size), -10 ** 9))
+    return np.arange(m.size) - last <= n
+
+
+def _best_comb(D):
+    from .best import CONFIG
+    kw = {k.split(".", 1)[1]: v for k, v in CONFIG.items()
+          if k.split(".", 1)[1] not in ("kf_rest_rate", "kf_motion", "kf_motion_tau")}
+    return paper_chain(D, **dict(kw, post_filter=1))
+
+
+def soft_schedule(D, v0=3.0, rest=40.0, tau=5e-3, fast=241.0):
+    """The shipped kf_rest_rate: the rate rises linearly from rest to fast with the fixed-rate
+    twin's |dC/dt| / C averaged over tau (reaches fast at v0)."""
+    from scipy.signal import lfilter
+    y = _best_comb(D)
+    _, vel = scheduled_kalman(y, np.full(y.size, fast))
+    a = TS / tau
+    m = lfilter([a], [1.0, a - 1.0], np.abs(vel / y))
+    return scheduled_kalman(y, rest + (fast - rest) * np.minimum(1.0, m / v0))[0]
+
+
+def hard_schedule(D, thr=3.0, rest=60.0, hold=10e-3, fast=241.0):
+    """Tried, not kept: fast while the twin's |dC/dt| / C exceeded thr within the hold time."""
+    y = _best_comb(D)
+    _, vel = scheduled_kalman(y, np.full(y.size, fast))
+    return scheduled_kalman(y, np.where(_held(np.abs(vel / y) > thr, int(hold / TS)), fast, rest))[0]
+
+
+def voltage_schedule(D, thr=2000.0, rest=60.0, hold=20e-3, fast=241.0):
+    """Tried, not kept: fast while the actuation voltage (v averaged over one sensing period)
+    changed faster than thr [V/s] (averaged over 1 ms) within the hold time."""
+    y = _best_comb(D)
+    M = int(round(1.0 / (TS * FE)))
+    v = np.convolve(D["v"], np.ones(M) / M)[:y.size]
+    v = np.concatenate([[v[0]], v[:-1]])
+    rate = np.convolve(np.abs(np.diff(v, prepend=v[0])) / TS, np.ones(M) / M)[:y.size]
+    return scheduled_kalman(y, np.where(_held(rate > thr, int(hold / TS)), fast, rest))[0]
+
+
+#: ``--adaptive``: the rate schedules of docs/BEST.md's "The adaptive Kalman rate"
+ADAPTIVE = {
+    "fixed rate 241 1/s (post_filter 3 before kf_rest_rate)": (lambda D: scheduled_kalman(_best_comb(D), np.full(D["v"].size, 241.0))[0], 1),
+    "soft schedule (kf_rest_rate 40, kf_motion 3, kf_motion_tau 5 ms)": (soft_schedule, 1),
+    "hard switch, 3 1/s, rest 60 1/s, hold 10 ms": (lambda D: hard_schedule(D, hold=10e-3), 1),
+    "hard switch, 3 1/s, rest 60 1/s, hold 20 ms": (lambda D: hard_schedule(D, hold=20e-3), 1),
+    "actuation-voltage rate 2000 V/s, rest 60 1/s, hold 20 ms": (voltage_schedule, 1),
+}
+
+
+def main(options=None):
+    """Print the prototype rows of docs/BEST.md (``--adaptive``: the rate schedules)."""
+    import sys
+    if options is None:
+        options = ADAPTIVE if "--adaptive" in sys.argv[1:] else OPTIONS
     data = {(n, q): record(n, q) for n in ("Calibration",) + RUNS for q in (False, True)}
-    for label, (pipe, cmap) in OPTIONS.items():
+    for label, (pipe, cmap) in options.items():
         cells = []
         for q in (False, True):
             cal = data[("Calibration", q)]
