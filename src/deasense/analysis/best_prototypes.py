@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.estimator import SelfSensingEstimatorCore
+from .accuracy import self_sensing_error
 from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
 
 TS, FE = 50e-6, 1000.0
@@ -75,9 +76,7 @@ def lockin(D, N=40):
 
 def figures(D, d_hat, settle=0.05):
     """RMS and peak of d_hat - d in % of the stroke range after the settling time."""
-    k = D["t"] >= D["t"][0] + settle
-    s = D["d"][k].max() - D["d"][k].min()
-    e = (d_hat[k] - D["d"][k]) / s * 100
+    e, _, _ = self_sensing_error(D["t"], D["d"], d_hat, settle)
     return float(np.sqrt(np.mean(e ** 2))), float(np.abs(e).max())
 
 

@@ -86,13 +86,9 @@ def linearised_plant(d: float) -> dict:
 
 def loop_gain(f, d: float, delay: float, params: dict | None = None):
     """L(j 2 pi f) of the loop broken at the measurement, for the controller's parameters."""
-    cp = resolve(PositionControllerCore.PARAMETERS, params or {})
     lp = linearised_plant(d)
     s = 2j * np.pi * np.asarray(f, dtype=float)
-    zi = np.exp(-s * H)                                  # z^-1
-    ki_h = H * cp["Kp"] / cp["T_i"] if cp["T_i"] > 0 else 0.0
-    ctrl = (cp["Kp"] + ki_h * zi / (1.0 - zi)
-            + cp["Kd"] * (1.0 - zi) / (cp["T_f"] + H - cp["T_f"] * zi))
+    ctrl = controller_gain(f, params)
     plant = 1.0 / (lp["m"] * s * s + lp["c"] * s + lp["k"]
                    + lp["k_ve"] * s * lp["tau_v"] / (1.0 + s * lp["tau_v"]))
     act = 1.0 / ((1.0 + s / (2 * np.pi * AMPLIFIER_BANDWIDTH)) * (1.0 + s * lp["tau_e"]))

@@ -56,7 +56,7 @@ import time
 import numpy as np
 
 from .accuracy import SETTLE_TIME, Errors, self_sensing_error
-from ..core.estimator.calibration import polynomial
+from .calibration_fit import calibration_map
 from ..cosim.experiments import EXPERIMENTS, VALIDATION
 
 #: Signals every budget run records (every step).
@@ -320,8 +320,8 @@ class RunBudget:
         amp = r.meta["parameters"]["amplifier"]
         self.f_e = float(est.get("f_e", 1000.0))
         self.amplitude = float(amp.get("sense_amplitude", 100.0))
-        self.calib = tuple(float(est[k]) for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2",
-                                                   "calib_a3"))
+        self.calib = {k: float(est[k]) for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2",
+                                                 "calib_a3")}
         self.seed = int(amp.get("seed", 1))
         for other in results.values():
             if not np.array_equal(np.asarray(other["plant.d"]), self.d):
@@ -336,8 +336,7 @@ class RunBudget:
         self.noise_err = {k: pct(dh[k] - dh["none"]) for k in ("current", "voltage", "both")}
         beta = model2_factor(self.f_e, self.h)
         self.beta = beta
-        cal = self.calib
-        self.d_cal = _poly_array(beta * self.C, cal)
+        self.d_cal = calibration_map(self.calib)(beta * self.C)
         self.err["calibration"] = pct(self.d_cal - self.d)
         # delays, on the noise-free run, at the snap-throughs
         rn = results["none"]
@@ -369,12 +368,6 @@ class RunBudget:
             m, r, p, k = figures(e, self.keep)
             out[label] = (m, r, p, float(self.t[k]), float(abs(self.vel[k])))
         return out
-
-
-def _poly_array(C, cal):
-    c_ref, a0, a1, a2, a3 = cal
-    x = C / c_ref - 1.0
-    return a0 + x * (a1 + x * (a2 + x * a3))
 
 
 def budget_runs(names=VALIDATION, ssp_dir="ssp", stop_time=None, log=print, filter_lag=None):

@@ -43,8 +43,11 @@ def physics_map(C_hat: float, c_ref: float, a0: float, a1: float, a2: float, a3:
     return a0 + s * (a1 + s * (a2 + s * a3))
 
 
+#: calib_map -> the function evaluating that map
+FUNCTIONS = {0: polynomial, 1: physics_map}
+
+
 def stroke(C_hat: float, c_ref: float, a0: float, a1: float, a2: float, a3: float,
            calib_map: int = 0) -> float:
     """d_hat [m] by the map ``calib_map`` selects (0 polynomial, 1 physics map)."""
-    f = physics_map if calib_map == 1 else polynomial
-    return f(C_hat, c_ref, a0, a1, a2, a3)
+    return FUNCTIONS[calib_map](C_hat, c_ref, a0, a1, a2, a3)

@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 from math import fsum
 
-from .calibration import MAPS, physics_map, polynomial, stroke
+from .calibration import FUNCTIONS as CALIBRATION_MAPS, MAPS, stroke
 from ..errors import ParameterError, StepError
 from .filters import FractionalComb, comb_length, comb_ratio, is_integer_ratio, notch_coefficients
 from .models import C_MAX, MODELS, N_PARAMS, R_SCALE, RL_MAX, capacitance_gain, theta_of
@@ -327,7 +327,7 @@ def _fractional_comb(core, p, kernel, m):
     use = p["post_filter"] == 1
     fc = FractionalComb(m, p["C_init"])
     cref, a0, a1, a2, a3 = p["c_ref"], p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]
-    dmap = physics_map if p["calib_map"] == 1 else polynomial
+    dmap = CALIBRATION_MAPS[p["calib_map"]]
     first = [1]
 
     def step(t, h, v, i):
