@@ -81,6 +81,11 @@ OPTIONS = {
     "post_filter 3": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3),
     "post_filter 3 + kf_rest_rate 40": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
                                             kf_rest_rate=40.0, kf_motion=3.0, kf_motion_tau=5e-3),
+    "model 5 + charge_fusion 1": dict(model=5, charge_fusion=1),
+    "best before the charge fusion": dict(tau_hp=1.59e-3, v_clean_tau=5e-3, post_filter=3,
+                                          kf_rate=241.0, kf_lead=0.8e-3, kf_rest_rate=40.0,
+                                          kf_motion=3.0, kf_motion_tau=5e-3, calib_map=1,
+                                          c_ref=8.3e-11, calib_a1=5e-3),
 }
 
 
@@ -130,7 +135,7 @@ def main(n: int = 20000, against: str | None = None, options: bool = False) -> f
     print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
     for name in OPTIONS if options else ():
         us = min(results[name])
-        print(f"  option {name:15s}: {us:.3f} us/step, / paper {us / us_core:.3f}")
+        print(f"  option {name:31s}: {us:.3f} us/step, / paper {us / us_core:.3f}")
     if against:
         us_ref = min(results[against])
         print(f"  against {against}: {us_ref:.3f} us/step; this / {against} = {us_core / us_ref:.3f} "

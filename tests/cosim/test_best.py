@@ -4,21 +4,23 @@ nothing was tuned on.
 Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with its shipped
 seed (4) only (docs/BEST.md).  Here the four validation runs, full length, on the cores
 master (bit-identical to the FMUs), with seeds 301 and 302, for both configurations (201 and
-202 were looked at for the configuration before the adaptive Kalman rate, kf_rest_rate).
+202 were looked at for the configuration before the adaptive Kalman rate, kf_rest_rate; 301
+and 302 reported the configuration before the charge fusion, and were not looked at while
+the charge fusion was tuned).
 
 Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 301 302`), best / paper:
 
     run            seed 301: peak  RMS     seed 302: peak  RMS
-    Sine0p5Hz                0.85  0.63              0.74  0.62
-    Sweep0to2Hz              0.81  0.61              0.72  0.63
-    Sweep0to10Hz             0.73  0.58              0.76  0.59
-    SquareWave               0.63  0.55              0.73  0.56
+    Sine0p5Hz                0.47  0.39              0.50  0.40
+    Sweep0to2Hz              0.45  0.41              0.65  0.41
+    Sweep0to10Hz             0.55  0.43              0.44  0.42
+    SquareWave               0.42  0.49              0.67  0.51
 
-The RMS target (no worse) is met on every run; the peak target (<= 0.5) is not: the peaks
-are tails of the measurement noise and the onsets of the snap-throughs, which set a floor
-for any estimator with the delay the NBS snap-through allows (docs/BEST.md says what bounds
-them, with numbers).  The bounds below are the measured ratios plus a modest margin, so a
-change that loses the gains fails here.
+The RMS target (no worse) is met on every run with room (0.39-0.51); the peak target
+(<= 0.5 on every run) on four of the eight: the peaks left are noise excursions of the RLS
+anchor at low voltage, where the charge path carries no information (docs/BEST.md says
+what bounds them, with numbers).  The bounds below are the measured ratios plus a modest
+margin, so a change that loses the gains fails here.
 """
 import pytest
 
@@ -29,10 +31,10 @@ SEEDS = (301, 302)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (0.85, 0.63),
-    "Sweep0to2Hz": (0.81, 0.63),
-    "Sweep0to10Hz": (0.76, 0.59),
-    "SquareWave": (0.73, 0.56),
+    "Sine0p5Hz": (0.50, 0.40),
+    "Sweep0to2Hz": (0.65, 0.42),
+    "Sweep0to10Hz": (0.56, 0.43),
+    "SquareWave": (0.67, 0.51),
 }
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
@@ -59,10 +61,10 @@ def test_best_calibration_is_fitted_on_the_calibration_run(built):
     calib, summary = fit_calibration_for(CONFIG, built["ssp"] / "Calibration.ssp")
     for k in CALIBRATION_KEYS:
         assert calib[f"estimator.{k}"] == pytest.approx(shipped[f"estimator.{k}"], rel=1e-9, abs=1e-15)
-    # the physics map: a1 near the cone's w = 5 mm (measured 5.16 mm: a constant factor on C
-    # goes into c_ref, but the cleaned voltage's small bias varies with Rs(d) along the stroke)
-    assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.05)
-    assert summary["rms_um"] < 14.0     # the paper's configuration (cubic): 14.66 um
+    # the physics map: a1 is the cone's w = 5 mm (measured 4.998 mm: the charge path's C is
+    # unbiased, so c_ref is the flat membrane's C0 and nothing else bends the map)
+    assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
+    assert summary["rms_um"] < 7.0      # measured 5.92 um; the paper's configuration: 14.66 um
 
 
 def test_best_ssv_applies_to_every_validation_ssp(built):

@@ -31,17 +31,46 @@ from pathlib import Path
 import numpy as np
 
 #: The best configuration (docs/BEST.md has the comparison behind it): the paper's Table I
-#: regression (model 2, mu 0.7, prefilter 250 us, comb M = 20), with
+#: regression form (mu 0.7, prefilter 250 us, comb M = 20), with
+#: * model 5, the RC regression prewarped at f_e (the exact discrete model of the sine-driven
+#:   RC: C and Rs unbiased at f_e, which the charge fusion needs);
 #: * a 100 Hz high-pass on v and i ahead of the prefilter (tau_hp = 1.59 ms): the regression
 #:   no longer reads the slow actuation and C-dot v currents as capacitance;
-#: * the voltage regressor cleaned of the voltage channel's noise: the injection alone, from its
-#:   phasor averaged over 5 ms (v_clean_tau; the injection's amplitude and phase are stationary);
 #: * a constant-velocity Kalman filter after the comb whose output leads by 0.8 ms (the
-#:   comb's, prefilter's and RLS's delay), post_filter 3;
-#: * that filter's rate adaptive: 40 1/s (~25 ms of averaging) while its fixed-rate twin says C is
-#:   at rest, rising to 241 1/s with |dC/dt| / C up to 3 /s (averaged over 5 ms; kf_rest_rate);
+#:   comb's, prefilter's and RLS's delay), post_filter 3, its rate adaptive: 40 1/s (~25 ms
+#:   of averaging) while its fixed-rate twin says C is at rest, rising to 241 1/s with
+#:   |dC/dt| / C up to 3 /s (averaged over 5 ms; kf_rest_rate);
+#: * that estimate as the anchor of the charge fusion (charge_fusion 1): C = q / (v - Rs i)
+#:   with q the integrated current, the offset of q tracked against the anchor, blended with
+#:   the anchor below ~600 V (cf_u0), a notch at f_e; the cf_* values are the parameters'
+#:   defaults, chosen by the tuning in docs/BEST.md;
 #: * the physics calibration map of the cone (calib_map 1).
 CONFIG = {
+    "estimator.model": 5,
+    "estimator.mu": 0.7,
+    "estimator.tau_f": 250e-6,
+    "estimator.f_e": 1000.0,
+    "estimator.tau_hp": 1.59e-3,
+    "estimator.post_filter": 3,
+    "estimator.kf_rate": 241.0,
+    "estimator.kf_lead": 0.8e-3,
+    "estimator.kf_rest_rate": 40.0,
+    "estimator.kf_motion": 3.0,
+    "estimator.kf_motion_tau": 5e-3,
+    "estimator.charge_fusion": 1,
+    "estimator.cf_tau_l": 2.479,
+    "estimator.cf_u0": 600.0,
+    "estimator.cf_anchor_noise": 5e-13,
+    "estimator.cf_motion": 1e-3,
+    "estimator.cf_leak_noise": 1e-4,
+    "estimator.cf_rs_tau": 1e-3,
+    "estimator.cf_notch": 0.9,
+    "estimator.calib_map": 1,
+}
+
+#: The best configuration before the charge fusion (model 2 with the cleaned voltage and the
+#: adaptive Kalman filter), kept for the comparison tables.
+BEFORE_CHARGE = {
     "estimator.model": 2,
     "estimator.mu": 0.7,
     "estimator.tau_f": 250e-6,
@@ -207,9 +236,14 @@ OPTIONS = {
     "tau_hp + v_clean_tau 5 ms + physics map (comb, no Kalman filter)": {
         "estimator.tau_hp": 1.59e-3, "estimator.v_clean_tau": 5e-3, "estimator.calib_map": 1},
     "tau_hp + v_clean_tau + post_filter 3 (fixed rate) + physics map (the best before kf_rest_rate)": {
-        k: v for k, v in CONFIG.items() if k not in ("estimator.kf_rest_rate", "estimator.kf_motion",
-                                                     "estimator.kf_motion_tau")},
-    "best = tau_hp + v_clean_tau + post_filter 3 with kf_rest_rate 40 + physics map": CONFIG,
+        k: v for k, v in BEFORE_CHARGE.items() if k not in ("estimator.kf_rest_rate",
+                                                            "estimator.kf_motion",
+                                                            "estimator.kf_motion_tau")},
+    "tau_hp + v_clean_tau + post_filter 3 with kf_rest_rate 40 + physics map (the best before the charge fusion)": BEFORE_CHARGE,
+    "model 5 + tau_hp + post_filter 3 with kf_rest_rate 40 + physics map (the anchor alone)": {
+        k: v for k, v in CONFIG.items() if not k.startswith("estimator.cf_")
+        and k != "estimator.charge_fusion"},
+    "best = the anchor + charge_fusion 1 + physics map": CONFIG,
 }
 
 

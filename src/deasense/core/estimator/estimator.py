@@ -11,6 +11,8 @@ Per sample (v_k, i_k):
 3. extraction of C, R_s (, R_l) from theta (14) -> ``C_raw``;
 4. post filter of the capacitance: comb (29), notch (28) or (``post_filter`` = 3, issue 16)
    the comb followed by a constant-velocity Kalman filter with lead -> ``C_hat``;
+   With ``charge_fusion`` = 1 (issue 16, :mod:`.charge`) that C_hat becomes the anchor of the
+   charge path C = q / (v - Rs i), q the integrated current -> ``C_hat``;
 5. calibration map -> ``d_hat`` (:mod:`deasense.calibration`): the paper's cubic polynomial
    or (``calib_map`` = 1, issue 16) the physics map of the cone.
 
@@ -47,6 +49,7 @@ import math
 from math import fsum
 
 from .calibration import FUNCTIONS as CALIBRATION_MAPS, MAPS, stroke
+from .charge import charge_fusion
 from ..errors import ParameterError, StepError
 from .filters import FractionalComb, comb_length, comb_ratio, is_integer_ratio, notch_coefficients
 from .models import C_MAX, MODELS, N_PARAMS, R_SCALE, RL_MAX, capacitance_gain, theta_of
@@ -106,6 +109,29 @@ class SelfSensingEstimatorCore(CoreBase):
               1e-6, 1e6),
         Param("kf_motion_tau", 5e-3, "s", "kf_rest_rate > 0: time constant of the first-order "
               "average of the motion indicator (at least T_s)", 1e-9, 10.0),
+        Param("charge_fusion", 0, "", "1: C_hat from the charge the measured current carries, "
+              "C = q / (v - Rs i) with q the integrated current, its offset anchored by the "
+              "post-filtered RLS estimate (a Kalman filter on the offset and the leakage rate, "
+              "blended with the anchor by voltage; needs model 5, without v_clean_tau; issue 16, "
+              ":mod:`deasense.core.estimator.charge`); 0 off (the paper)", 0, 1, integer=True,
+              choices={0: "off (the paper)", 1: "charge fusion anchored by the RLS"}),
+        Param("cf_tau_l", 2.479, "s", "charge_fusion: the film's Rl C = rho_l eps0 eps_r assumed "
+              "by the charge integral (the leakage current is q / cf_tau_l); its error is "
+              "estimated online", 1e-3, 1e6),
+        Param("cf_u0", 600.0, "V", "charge_fusion: blend voltage: the charge path's weight is "
+              "u^2 / (u^2 + cf_u0^2) with u = v - Rs i", 1.0, 1e5),
+        Param("cf_anchor_noise", 5e-13, "F", "charge_fusion: noise of the anchor (the RLS "
+              "estimate) per sensing period, as the Kalman filter on the charge offset assumes it",
+              1e-18, 1e-6),
+        Param("cf_motion", 1e-3, "s", "charge_fusion: the anchor's error grows by cf_motion "
+              "times |dC/dt| in motion (lag and shape of its filters), so that b moves little "
+              "during a snap-through; 0 trusts it alike at rest and in motion", 0.0, 1.0),
+        Param("cf_leak_noise", 1e-4, "1/s", "charge_fusion: random-walk step per sensing period "
+              "of the error of 1/cf_tau_l that the filter estimates; 0 trusts cf_tau_l", 0.0, 1e3),
+        Param("cf_rs_tau", 1e-3, "s", "charge_fusion: averaging time of the RLS's Rs estimate "
+              "used in u = v - Rs i; 0 uses it unaveraged", 0.0, 10.0),
+        Param("cf_notch", 0.9, "", "charge_fusion: pole radius of the notch at f_e on the fused "
+              "estimate (removes the ripple an Rs error leaves)", 0.0, 0.9999),
         Param("comb_fractional", 0, "", "non-integer M = 1/(T_s f_e) (600 Hz at 20 kHz: 33.33): "
               "0 refused; 1 the comb gets a fractional tap (filters.FractionalComb; model 5's "
               "prewarping uses f_e as given; the notch still needs an integer M)", 0, 1,
@@ -207,6 +233,18 @@ class SelfSensingEstimatorCore(CoreBase):
             if p["kf_motion_tau"] < p["T_s"]:
                 raise ParameterError(f"parameter kf_motion_tau = {p['kf_motion_tau']!r} s must be at "
                                      f"least T_s = {p['T_s']!r} s")
+        if p["charge_fusion"]:
+            if p["model"] != 5:
+                raise ParameterError(f"parameter charge_fusion = 1 needs model 5 (the prewarped "
+                                     f"trapezoidal regression, unbiased C and Rs at f_e), got model "
+                                     f"{p['model']}")
+            if p["v_clean_tau"] > 0.0:
+                raise ParameterError(f"parameter charge_fusion = 1 needs v_clean_tau = 0 (the "
+                                     f"cleaned voltage biases the anchor's C with Rs C), got "
+                                     f"{p['v_clean_tau']!r} s")
+            if self._frac is not None:
+                raise ParameterError(f"parameter charge_fusion = 1 needs an integer "
+                                     f"M = 1/(T_s f_e), got {m:.9g}")
         if p["post_filter"] == 3 and self._frac is not None:
             raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                                  f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
@@ -238,6 +276,10 @@ class SelfSensingEstimatorCore(CoreBase):
             # issue 12: a fractional-tap comb after the kernel (run without its post filter)
             self.step, self._get, self._put = _fractional_comb(
                 self, p, (self.step, self._get, self._put), self._frac)
+        if p["charge_fusion"]:
+            # issue 16: the charge path, the kernel's C_hat its anchor
+            self.step, self._get, self._put = charge_fusion(
+                self, p, (self.step, self._get, self._put), self.M)
 
     @property
     def time(self) -> float:
