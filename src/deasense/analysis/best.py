@@ -45,8 +45,9 @@ import numpy as np
 #:   the anchor below ~600 V (cf_u0), a notch at f_e; the cf_* values are the parameters'
 #:   defaults, chosen by the tuning in docs/BEST.md;
 #: * the physics calibration map of the cone (calib_map 1).
-CONFIG = {
-    "estimator.model": 5,
+#: The RLS chain both configurations share after the model: Table I's mu, prefilter and comb,
+#: the high-pass and the adaptive Kalman filter.
+_CHAIN = {
     "estimator.mu": 0.7,
     "estimator.tau_f": 250e-6,
     "estimator.f_e": 1000.0,
@@ -57,6 +58,11 @@ CONFIG = {
     "estimator.kf_rest_rate": 40.0,
     "estimator.kf_motion": 3.0,
     "estimator.kf_motion_tau": 5e-3,
+}
+
+CONFIG = {
+    "estimator.model": 5,
+    **_CHAIN,
     "estimator.charge_fusion": 1,
     "estimator.cf_tau_l": 2.479,
     "estimator.cf_u0": 600.0,
@@ -70,21 +76,8 @@ CONFIG = {
 
 #: The best configuration before the charge fusion (model 2 with the cleaned voltage and the
 #: adaptive Kalman filter), kept for the comparison tables.
-BEFORE_CHARGE = {
-    "estimator.model": 2,
-    "estimator.mu": 0.7,
-    "estimator.tau_f": 250e-6,
-    "estimator.f_e": 1000.0,
-    "estimator.tau_hp": 1.59e-3,
-    "estimator.v_clean_tau": 5e-3,
-    "estimator.post_filter": 3,
-    "estimator.kf_rate": 241.0,
-    "estimator.kf_lead": 0.8e-3,
-    "estimator.kf_rest_rate": 40.0,
-    "estimator.kf_motion": 3.0,
-    "estimator.kf_motion_tau": 5e-3,
-    "estimator.calib_map": 1,
-}
+BEFORE_CHARGE = {"estimator.model": 2, **_CHAIN, "estimator.v_clean_tau": 5e-3,
+                 "estimator.calib_map": 1}
 
 #: The parameters a calibration fit writes.
 CALIBRATION_KEYS = ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")
