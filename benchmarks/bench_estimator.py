@@ -82,6 +82,8 @@ OPTIONS = {
     "post_filter 3 + kf_rest_rate 40": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
                                             kf_rest_rate=40.0, kf_motion=3.0, kf_motion_tau=5e-3),
     "model 5 + charge_fusion 1": dict(model=5, charge_fusion=1),
+    "+ post_filter 3, cf_comb_lag 0.8 ms": dict(model=5, charge_fusion=1, post_filter=3,
+                                              kf_lead=0.8e-3, cf_comb_lag=0.8e-3),
     "best before the charge fusion": dict(tau_hp=1.59e-3, v_clean_tau=5e-3, post_filter=3,
                                           kf_rate=241.0, kf_lead=0.8e-3, kf_rest_rate=40.0,
                                           kf_motion=3.0, kf_motion_tau=5e-3, calib_map=1,

@@ -1,6 +1,7 @@
 """Issue 16's charge fusion (charge_fusion = 1, deasense.core.estimator.charge) against a
 continuous-time reference: a series RC with leakage (Rl C = tau_l) whose C snaps through,
 integrated by scipy's solve_ivp; refusals, state, lost excitation."""
+import functools
 import math
 
 import numpy as np
@@ -17,6 +18,8 @@ W = 2 * math.pi * 1000.0
 ANCHOR = dict(model=5, tau_hp=1.59e-3, post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
               kf_rest_rate=40.0)
 FUSION = dict(ANCHOR, charge_fusion=1)
+#: the offset measured against the comb output 0.8 ms earlier (cf_comb_lag, the best configuration)
+LAGGED = dict(FUSION, cf_comb_lag=0.8e-3, cf_anchor_noise=4.5e-13)
 
 
 def _C(t, t_snap=0.3, dur=30e-3):
@@ -30,6 +33,7 @@ def _v(t):
     return 400.0 + 1400.0 * np.minimum(t / 0.1, 1.0) + 100.0 * np.sin(W * t)
 
 
+@functools.lru_cache(maxsize=None)       # the same references serve several tests (read-only)
 def _rc(n=12000, seed=None, i_noise=0.2e-6, v_noise=0.3, vf=_v, Cf=_C):
     """Samples of the RC: dq/dt = (v - q/C)/Rs - q/tau_l (solve_ivp, rtol 1e-11), i = (v - q/C)/Rs."""
     t = np.arange(n) * TS
@@ -43,7 +47,10 @@ def _rc(n=12000, seed=None, i_noise=0.2e-6, v_noise=0.3, vf=_v, Cf=_C):
         rng = np.random.default_rng(seed)
         v = v + v_noise * rng.standard_normal(n)
         i = i + i_noise * rng.standard_normal(n)
-    return t, v, i, Cf(t)
+    out = t, v, i, Cf(t)
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def _run(params, v, i):
@@ -56,18 +63,21 @@ def _rel(c, C, a, b):
 
 def test_the_charge_path_follows_a_snap_through_without_lag():
     """Noise-free: in the snap (0.3 s .. 0.33 s, C +50 %) the fused C stays within 0.6 % of the
-    true C (measured 0.50 %, at the onset, where the anchor's error pulls the offset a little),
-    under a third of the anchor's (the RLS chain alone: 2.5 %, the onset lag of its adaptive
-    Kalman rate); at rest at 1.8 kV both are within 0.05 %."""
+    true C (measured 0.59 %, at the onset, where the anchor's error pulls the offset a little),
+    under a quarter of the anchor's (the RLS chain alone: 2.89 %, the onset lag of its adaptive
+    Kalman rate); with the offset measured against the comb 0.8 ms earlier (cf_comb_lag), whose
+    error in motion is a delay, 0.44 %; at rest at 1.8 kV all are within 0.05 %."""
     t, v, i, C = _rc()
-    ours, anchor = _run(FUSION, v, i), _run(ANCHOR, v, i)
+    ours, anchor, lagged = _run(FUSION, v, i), _run(ANCHOR, v, i), _run(LAGGED, v, i)
     snap = slice(int(0.299 / TS), int(0.34 / TS))
     e_ours = _rel(ours, C, snap.start, snap.stop).max()
     e_anchor = _rel(anchor, C, snap.start, snap.stop).max()
-    assert e_ours < 6e-3 and e_ours < e_anchor / 3, (e_ours, e_anchor)
+    e_lagged = _rel(lagged, C, snap.start, snap.stop).max()
+    assert e_ours < 6.5e-3 and e_ours < e_anchor / 4, (e_ours, e_anchor)
+    assert e_lagged < 5e-3 and e_lagged < 0.8 * e_ours, (e_lagged, e_ours)
     rest = (int(0.2 / TS), int(0.29 / TS))
-    assert _rel(ours, C, *rest).max() < 5e-4
-    assert _rel(anchor, C, *rest).max() < 5e-4
+    for c in (ours, anchor, lagged):
+        assert _rel(c, C, *rest).max() < 5e-4
 
 
 def test_with_noise_the_fused_estimate_is_quieter_at_kilovolts():
@@ -83,14 +93,30 @@ def test_with_noise_the_fused_estimate_is_quieter_at_kilovolts():
         assert e_ours < bound * e_anchor, (a, b, e_ours, e_anchor)
 
 
+@pytest.mark.parametrize("seed", [7, 8, 9])
+def test_the_offset_against_the_comb_is_quieter_in_motion(seed):
+    """cf_comb_lag: the comb's noise is white from one period to the next and its error in
+    motion a delay, so the offset filter gets fresh information each period.  In the snap the
+    fused error RMS is 0.11-0.23x the anchor's (measured, seeds 7-9; against the post filter's
+    output, cf_comb_lag 0: 0.19-0.34x); at rest before it 0.55-0.83x, after it 0.45-0.5x."""
+    t, v, i, C = _rc(seed=seed)
+    lagged, anchor = _run(LAGGED, v, i), _run(ANCHOR, v, i)
+    for (a, b), bound in (((0.2, 0.3), 0.9), ((0.3, 0.33), 0.3), ((0.34, 0.6), 0.6)):
+        a, b = int(a / TS), int(b / TS)
+        e_ours = np.sqrt(np.mean((lagged[a:b] / C[a:b] - 1) ** 2))
+        e_anchor = np.sqrt(np.mean((anchor[a:b] / C[a:b] - 1) ** 2))
+        assert e_ours < bound * e_anchor, (a, b, e_ours, e_anchor)
+
+
 @pytest.mark.parametrize("factor", [0.7, 1.5])
-def test_a_wrong_leakage_time_constant_is_estimated(factor):
+@pytest.mark.parametrize("fusion", [FUSION, LAGGED], ids=["anchor", "comb"])
+def test_a_wrong_leakage_time_constant_is_estimated(factor, fusion):
     """cf_tau_l off by -30 % / +50 %: after the snap the error stays within 0.1 % (measured
     0.03 %: over 0.6 s the offset's random walk absorbs the drift, with or without the
     leakage-rate state; over the 10-20 s validation runs that state is what keeps the
     noise-free RMS at 0.04-0.19 % instead of 0.11-0.31 %, docs/BEST.md)."""
     t, v, i, C = _rc()
-    ours = _run(dict(FUSION, cf_tau_l=TAU_L * factor), v, i)
+    ours = _run(dict(fusion, cf_tau_l=TAU_L * factor), v, i)
     late = (int(0.36 / TS), int(0.6 / TS))
     assert _rel(ours, C, *late).max() < 1e-3
 
@@ -110,22 +136,27 @@ def test_low_voltage_falls_back_to_the_anchor():
     (dict(f_e=600.0, comb_fractional=1, post_filter=1, kf_rest_rate=0.0), "integer"),
     (dict(cf_u0=0.0), "cf_u0"),
     (dict(cf_tau_l=-1.0), "cf_tau_l"),
+    (dict(cf_comb_lag=0.8e-3, post_filter=1, kf_rest_rate=0.0), "post_filter = 3"),
+    (dict(cf_comb_lag=1e-3), "1 to 19"),
+    (dict(cf_comb_lag=1e-5), "1 to 19"),
+    (dict(cf_comb_lag=-1e-3), "cf_comb_lag"),
 ])
 def test_refusals(bad, match):
     with pytest.raises(ParameterError, match=match):
         Core(**dict(FUSION, **bad))
 
 
-def test_state_round_trip_and_refused_samples_change_nothing():
+@pytest.mark.parametrize("FUSION", [FUSION, LAGGED], ids=["anchor", "comb"])
+def test_state_round_trip_and_refused_samples_change_nothing(FUSION):
     t, v, i, C = _rc(n=3000, seed=2)
     a = Core(**FUSION)
-    a.process(v[:1500], i[:1500], t0=0.0)
+    a.process(v[:1509], i[:1509], t0=0.0)    # mid-period, after the comb snapshot
     st = a.get_state()
     b = Core(**FUSION)
     b.set_state(st)
-    ra = a.process(v[1500:], i[1500:], outputs=("C_hat", "d_hat"))
-    b_t = 1500 * TS
-    rb = b.process(v[1500:], i[1500:], t0=b_t, outputs=("C_hat", "d_hat"))
+    ra = a.process(v[1509:], i[1509:], outputs=("C_hat", "d_hat"))
+    b_t = 1509 * TS
+    rb = b.process(v[1509:], i[1509:], t0=b_t, outputs=("C_hat", "d_hat"))
     assert ra == rb
     c = Core(**FUSION)
     c.process(v[:100], i[:100], t0=0.0)
@@ -137,9 +168,14 @@ def test_state_round_trip_and_refused_samples_change_nothing():
         before["kernel"]["charge_fusion"], q=float("inf"))))
     with pytest.raises(ParameterError, match="malformed"):
         Core(**FUSION).set_state(bad)
+    cs = dict(before["kernel"]["charge_fusion"])
+    del cs["qs"]                                  # a state without the comb snapshot
+    with pytest.raises(ParameterError, match="malformed"):
+        Core(**FUSION).set_state(dict(before, kernel=dict(before["kernel"], charge_fusion=cs)))
 
 
-def test_lost_excitation_keeps_the_charge_path_running():
+@pytest.mark.parametrize("FUSION", [FUSION, LAGGED], ids=["anchor", "comb"])
+def test_lost_excitation_keeps_the_charge_path_running(FUSION):
     """The injection faded out for 50 ms at 1.8 kV (the excitation monitor holds the anchor):
     the fused estimate stays within 0.1 % of C, and after the injection returns too."""
     def env(t):

@@ -206,9 +206,10 @@ def test_clean_state_round_trip():
     assert fresh.process(v[1234:], i[1234:]) == first
 
 
-def _adaptive_reference(y, Ts, rate, rest, v0, tau, lead, x0, P0=1e6):
+def _adaptive_reference(y, Ts, rate, rest, v0, tau, lead, x0, P0=1e6, floor=0.0):
     """kf_rest_rate > 0: a fixed-rate textbook filter gives the motion indicator |c_dot / y|,
-    averaged by scipy's first-order filter; it schedules a second textbook filter's rate."""
+    averaged by scipy's first-order filter; it schedules a second textbook filter's rate
+    (linear from the indicator's floor to v0)."""
     F = np.array([[1.0, Ts], [0.0, 1.0]])
     G = np.array([[Ts ** 3 / 3, Ts ** 2 / 2], [Ts ** 2 / 2, Ts]])
     H = np.array([[1.0, 0.0]])
@@ -228,7 +229,7 @@ def _adaptive_reference(y, Ts, rate, rest, v0, tau, lead, x0, P0=1e6):
     _, vel = run(np.full(len(y), rate))
     a = Ts / tau
     m = lfilter([a], [1.0, a - 1.0], np.abs(vel / y))
-    return run(rest + (rate - rest) * np.minimum(1.0, m / v0))[0]
+    return run(rest + (rate - rest) * np.clip((m - floor) / (v0 - floor), 0.0, 1.0))[0]
 
 
 def _rc_steps(n=8000, Ts=50e-6, seed=5):
@@ -243,15 +244,19 @@ def _rc_steps(n=8000, Ts=50e-6, seed=5):
     return v, i, C
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(tau_hp=1.6e-3, calib_map=1, c_ref=9e-11, calib_a1=5e-3)])
-def test_adaptive_kalman_equals_a_numpy_reference_on_the_comb_output(kw):
+@pytest.mark.parametrize("kw,rest,v0,floor", [
+    (dict(), 40.0, 3.0, 0.0),
+    (dict(tau_hp=1.6e-3, calib_map=1, c_ref=9e-11, calib_a1=5e-3), 40.0, 3.0, 0.0),
+    (dict(tau_hp=1.6e-3), 5.0, 5.0, 0.8)])
+def test_adaptive_kalman_equals_a_numpy_reference_on_the_comb_output(kw, rest, v0, floor):
     v, i, _ = _rc_steps()
-    rate, rest, v0, tau, lead = 241.0, 40.0, 3.0, 5e-3, 0.8e-3
+    rate, tau, lead = 241.0, 5e-3, 0.8e-3
     comb = Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_hat",))["C_hat"]
     ours = Core(post_filter=3, kf_rate=rate, kf_lead=lead, kf_rest_rate=rest, kf_motion=v0,
-                kf_motion_tau=tau, **kw).process(v, i, t0=0.0, outputs=("C_hat", "C_raw"))
+                kf_motion_tau=tau, kf_motion_floor=floor, **kw).process(
+                    v, i, t0=0.0, outputs=("C_hat", "C_raw"))
     ref = _adaptive_reference(np.array(comb[1:]), 50e-6, rate, rest, v0, tau, lead,
-                              Core().params["C_init"])
+                              Core().params["C_init"], floor=floor)
     assert np.allclose(ours["C_hat"][1:], ref, rtol=1e-9, atol=0.0)
     assert ours["C_raw"] == Core(post_filter=1, **kw).process(v, i, t0=0.0, outputs=("C_raw",))["C_raw"]
 
@@ -276,12 +281,44 @@ def test_adaptive_kalman_smooths_at_rest_and_pays_at_the_onset():
     assert np.max(np.abs(ea[snap] - bias)) < 2.5 * np.max(np.abs(ef[snap] - bias))
 
 
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_motion_floor_lets_the_rest_rate_act(seed):
+    """kf_motion_floor: the measurement noise alone keeps the motion indicator near 0.5 1/s,
+    which without a floor holds the rate well above kf_rest_rate at rest (kf_rest_rate 5 with
+    kf_motion 5: rest noise only 0.45-0.7x kf_rest_rate 40's).  With the floor at 0.8 1/s the
+    rate is kf_rest_rate at rest: noise 0.2-0.4x kf_rest_rate 40's (measured, seeds 5-7), and
+    0.4-0.7x the same rate without the floor.  The price is the onset of motion: the indicator
+    must first climb past the floor (the error in a fast 30 % rise, over the constant bias:
+    measured 4.2-4.4 % of C against 1.9 %; in the best configuration the charge path carries the
+    fast motion above a few hundred volts)."""
+    v, i, C = _rc_steps(12000, seed=seed)
+    C = np.concatenate([[C[0]], C[:-1]])            # the output after sample k is row k + 1
+    k = lambda t: int(round(t / 50e-6))
+    rests = (slice(k(0.08), k(0.15)), slice(k(0.45), None))
+
+    def run(**kw):
+        c = np.array(Core(post_filter=3, kf_lead=0.8e-3, **kw).process(
+            v, i, t0=0.0, outputs=("C_hat",))["C_hat"])
+        e = c / C - 1
+        bias = np.median(e[rests[0]])
+        return [np.std(e[r]) for r in rests], np.max(np.abs(e[k(0.15):k(0.21)] - bias))
+
+    r40, snap40 = run(kf_rest_rate=40.0)
+    r5, _ = run(kf_rest_rate=5.0, kf_motion=5.0)
+    floor, snap = run(kf_rest_rate=5.0, kf_motion=5.0, kf_motion_floor=0.8)
+    for a, b, c in zip(floor, r5, r40):
+        assert a < 0.5 * c and a < 0.8 * b, (floor, r5, r40)
+    assert snap < 2.6 * snap40 and snap < 0.05, (snap, snap40)
+
+
 @pytest.mark.parametrize("kw,name", [
     (dict(kf_rest_rate=40.0), "kf_rest_rate"), (dict(kf_rest_rate=40.0, post_filter=1), "kf_rest_rate"),
     (dict(post_filter=3, kf_rest_rate=300.0), "kf_rest_rate"),
     (dict(post_filter=3, kf_rest_rate=-1.0), "kf_rest_rate"),
     (dict(post_filter=3, kf_rest_rate=40.0, kf_motion=0.0), "kf_motion"),
     (dict(post_filter=3, kf_rest_rate=40.0, kf_motion_tau=1e-5), "kf_motion_tau"),
+    (dict(post_filter=3, kf_rest_rate=40.0, kf_motion_floor=3.0), "kf_motion_floor"),
+    (dict(post_filter=3, kf_rest_rate=40.0, kf_motion_floor=-0.1), "kf_motion_floor"),
     (dict(post_filter=3, kf_rest_rate=float("nan")), "kf_rest_rate")])
 def test_adaptive_refusals(kw, name):
     with pytest.raises(ParameterError, match=name):

@@ -5,22 +5,23 @@ Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with it
 seed (4) only (docs/BEST.md).  Here the four validation runs, full length, on the cores
 master (bit-identical to the FMUs), with seeds 301 and 302, for both configurations (201 and
 202 were looked at for the configuration before the adaptive Kalman rate, kf_rest_rate; 301
-and 302 reported the configuration before the charge fusion, and were not looked at while
-the charge fusion was tuned).
+and 302 reported the configuration before the charge fusion and the charge fusion as it first
+landed, and were not looked at while either was tuned).
 
 Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 301 302`), best / paper:
 
     run            seed 301: peak  RMS     seed 302: peak  RMS
-    Sine0p5Hz                0.47  0.39              0.50  0.40
-    Sweep0to2Hz              0.45  0.41              0.65  0.41
-    Sweep0to10Hz             0.55  0.43              0.44  0.42
-    SquareWave               0.42  0.49              0.67  0.51
+    Sine0p5Hz                0.45  0.36              0.55  0.35
+    Sweep0to2Hz              0.45  0.38              0.59  0.38
+    Sweep0to10Hz             0.50  0.36              0.42  0.36
+    SquareWave               0.42  0.40              0.65  0.41
 
-The RMS target (no worse) is met on every run with room (0.39-0.51); the peak target
-(<= 0.5 on every run) on four of the eight: the peaks left are noise excursions of the RLS
-anchor at low voltage, where the charge path carries no information (docs/BEST.md says
-what bounds them, with numbers).  The bounds below are the measured ratios plus a modest
-margin, so a change that loses the gains fails here.
+The RMS target (no worse) is met on every run with room (0.35-0.41); the peak target
+(<= 0.5 on every run) on four of the eight (three of eight on seeds 401/402): the
+peaks left are noise excursions in the snap-downs at 300-350 V, where the output is the RLS
+anchor and the current channel's noise is what is left (docs/BEST.md says what bounds them,
+with numbers).  The bounds below are the measured ratios plus a modest margin, so a change
+that loses the gains fails here.
 """
 import pytest
 
@@ -31,10 +32,10 @@ SEEDS = (301, 302)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (0.50, 0.40),
-    "Sweep0to2Hz": (0.65, 0.42),
-    "Sweep0to10Hz": (0.56, 0.43),
-    "SquareWave": (0.67, 0.51),
+    "Sine0p5Hz": (0.56, 0.36),
+    "Sweep0to2Hz": (0.60, 0.39),
+    "Sweep0to10Hz": (0.51, 0.36),
+    "SquareWave": (0.66, 0.42),
 }
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
@@ -61,10 +62,10 @@ def test_best_calibration_is_fitted_on_the_calibration_run(built):
     calib, summary = fit_calibration_for(CONFIG, built["ssp"] / "Calibration.ssp")
     for k in CALIBRATION_KEYS:
         assert calib[f"estimator.{k}"] == pytest.approx(shipped[f"estimator.{k}"], rel=1e-9, abs=1e-15)
-    # the physics map: a1 is the cone's w = 5 mm (measured 4.998 mm: the charge path's C is
+    # the physics map: a1 is the cone's w = 5 mm (measured 5.001 mm: the charge path's C is
     # unbiased, so c_ref is the flat membrane's C0 and nothing else bends the map)
     assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
-    assert summary["rms_um"] < 7.0      # measured 5.92 um; the paper's configuration: 14.66 um
+    assert summary["rms_um"] < 6.0      # measured 5.30 um; the paper's configuration: 14.66 um
 
 
 def test_best_ssv_applies_to_every_validation_ssp(built):

@@ -37,16 +37,17 @@ import numpy as np
 #: * a 100 Hz high-pass on v and i ahead of the prefilter (tau_hp = 1.59 ms): the regression
 #:   no longer reads the slow actuation and C-dot v currents as capacitance;
 #: * a constant-velocity Kalman filter after the comb whose output leads by 0.8 ms (the
-#:   comb's, prefilter's and RLS's delay), post_filter 3, its rate adaptive: 40 1/s (~25 ms
-#:   of averaging) while its fixed-rate twin says C is at rest, rising to 241 1/s with
-#:   |dC/dt| / C up to 3 /s (averaged over 5 ms; kf_rest_rate);
+#:   comb's, prefilter's and RLS's delay), post_filter 3, its rate adaptive: 5 1/s (a position
+#:   bandwidth of ~40 rad/s, ~25 ms of averaging) while its fixed-rate twin's motion indicator
+#:   |dC/dt| / C (averaged over 5 ms) is below its noise floor 0.8 /s, rising to 241 1/s
+#:   (~1.4 ms) at 5 /s (kf_rest_rate, kf_motion_floor, kf_motion);
 #: * that estimate as the anchor of the charge fusion (charge_fusion 1): C = q / (v - Rs i)
-#:   with q the integrated current, the offset of q tracked against the anchor, blended with
-#:   the anchor below ~600 V (cf_u0), a notch at f_e; the cf_* values are the parameters'
-#:   defaults, chosen by the tuning in docs/BEST.md;
+#:   with q the integrated current, the offset of q tracked against the comb output 0.8 ms
+#:   earlier (cf_comb_lag: white per period, its motion error a delay), blended with the
+#:   anchor below ~600 V (cf_u0), a notch at f_e; chosen by the tuning in docs/BEST.md;
 #: * the physics calibration map of the cone (calib_map 1).
-#: The RLS chain both configurations share after the model: Table I's mu, prefilter and comb,
-#: the high-pass and the adaptive Kalman filter.
+#: The RLS chain all three configurations share after the model: Table I's mu, prefilter and
+#: comb, the high-pass and the Kalman filter.
 _CHAIN = {
     "estimator.mu": 0.7,
     "estimator.tau_f": 250e-6,
@@ -60,7 +61,9 @@ _CHAIN = {
     "estimator.kf_motion_tau": 5e-3,
 }
 
-CONFIG = {
+#: The charge fusion as it first landed (b against the post filter's output, the adaptive rate
+#: without a noise floor), kept for the comparison tables and the prototypes.
+CHARGE_FIRST = {
     "estimator.model": 5,
     **_CHAIN,
     "estimator.charge_fusion": 1,
@@ -72,6 +75,15 @@ CONFIG = {
     "estimator.cf_rs_tau": 1e-3,
     "estimator.cf_notch": 0.9,
     "estimator.calib_map": 1,
+}
+
+CONFIG = {
+    **CHARGE_FIRST,
+    "estimator.kf_rest_rate": 5.0,
+    "estimator.kf_motion": 5.0,
+    "estimator.kf_motion_floor": 0.8,
+    "estimator.cf_anchor_noise": 4.5e-13,
+    "estimator.cf_comb_lag": 0.8e-3,
 }
 
 #: The best configuration before the charge fusion (model 2 with the cleaned voltage and the
@@ -234,9 +246,13 @@ OPTIONS = {
                                                             "estimator.kf_motion_tau")},
     "tau_hp + v_clean_tau + post_filter 3 with kf_rest_rate 40 + physics map (the best before the charge fusion)": BEFORE_CHARGE,
     "model 5 + tau_hp + post_filter 3 with kf_rest_rate 40 + physics map (the anchor alone)": {
-        k: v for k, v in CONFIG.items() if not k.startswith("estimator.cf_")
+        k: v for k, v in CHARGE_FIRST.items() if not k.startswith("estimator.cf_")
         and k != "estimator.charge_fusion"},
-    "best = the anchor + charge_fusion 1 + physics map": CONFIG,
+    "the anchor + charge_fusion 1 + physics map (the charge fusion as it first landed)": CHARGE_FIRST,
+    "... + kf_rest_rate 5, kf_motion_floor 0.8, kf_motion 5 (the anchor's rest rate at rest)": {
+        **CHARGE_FIRST, **{k: CONFIG[k] for k in ("estimator.kf_rest_rate", "estimator.kf_motion",
+                                                  "estimator.kf_motion_floor")}},
+    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F (b against the comb) = best": CONFIG,
 }
 
 

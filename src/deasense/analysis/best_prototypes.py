@@ -122,8 +122,8 @@ def _held(m, n):
 
 
 def _best_comb(D):
-    from .best import CONFIG
-    kw = {k.split(".", 1)[1]: v for k, v in CONFIG.items()
+    from .best import CHARGE_FIRST
+    kw = {k.split(".", 1)[1]: v for k, v in CHARGE_FIRST.items()
           if k.split(".", 1)[1] not in ("kf_rest_rate", "kf_motion", "kf_motion_tau")}
     return paper_chain(D, **dict(kw, post_filter=1))
 

@@ -34,6 +34,17 @@ would disagree with the charge path's, and a wrong Rs puts a ripple at f_e into 
 ripple an Rs error still leaves is at f_e: a notch at f_e (pole radius ``cf_notch``) takes it
 out at about T_s of low-frequency delay.
 
+What measures b (``cf_comb_lag``): by default the post filter's output C_hat, the anchor of the
+blend.  That output is smoothed by the Kalman filter of post filter 3, so its error is
+correlated over several periods (the filter above counts each period as a fresh measurement)
+and in motion it is a lag and an overshoot that vary with the acceleration.  With
+``cf_comb_lag`` > 0 b is measured against the comb output ahead of that Kalman filter instead:
+one sensing period of the RLS, its noise white from one period to the next (an efficient
+single-window estimate, ERROR_BUDGET.md section 4) and its error in motion a delay, the comb's,
+prefilter's and RLS's 0.8 ms.  The charge and the voltage it is compared with are those of
+``cf_comb_lag`` earlier (a snapshot D samples before the period's end, D < M), and the offset
+is carried forward by the leakage over those D samples, ``b = a^D (q_s - C_comb u_s)``.
+
 Until the anchor has been excited for ``WARM_PERIODS`` sensing periods, b is set from it
 directly (the RLS is still converging from C_init); while the excitation monitor holds the
 anchor (``excited`` = 0) b is not updated and the charge path carries on.
@@ -69,8 +80,11 @@ def charge_fusion(core, p, kernel, M):
     cref, a0, a1, a2, a3 = p["c_ref"], p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]
     dmap = CALIBRATION_MAPS[p["calib_map"]]
     g0var = (0.5 / p["cf_tau_l"]) ** 2     # prior of g: half the assumed leakage rate
+    lag = round(p["cf_comb_lag"] / Ts)     # 0: b against C_hat now; else the comb, lag earlier
+    jsnap = M - lag                        # where in the period the charge is kept for it
+    aD = a ** lag
     # the state lives in closure cells, as in the kernels (cheaper than attributes)
-    q = ip = b = g = P11 = P12 = cdot = n1 = n2 = 0.0
+    q = ip = b = g = P11 = P12 = cdot = n1 = n2 = qs = us = 0.0
     P22 = g0var
     rs = p["Rs_init"]
     cprev = p["C_init"]
@@ -78,7 +92,7 @@ def charge_fusion(core, p, kernel, M):
     first = 1
 
     def step(t, h, v, i):
-        nonlocal q, ip, b, g, P11, P12, P22, rs, j, warm, cprev, cdot, n1, n2, first
+        nonlocal q, ip, b, g, P11, P12, P22, rs, j, warm, cprev, cdot, n1, n2, first, qs, us
         kstep(t, h, v, i)                  # raises before any change on a refused sample
         ca = core.C_hat
         if first:                          # the kernel's priming sample: start the integral
@@ -95,6 +109,9 @@ def charge_fusion(core, p, kernel, M):
         ip = i
         u = v - rs * i
         j += 1
+        if j == jsnap:
+            qs = q
+            us = u
         if j == M:
             j = 0
             hq = q * MT
@@ -103,16 +120,22 @@ def charge_fusion(core, p, kernel, M):
             P12 = aM * P12 + hq * P22
             P22 += Qg
             if core.excited:
+                if lag:
+                    bm = aD * (qs - core.C_comb * us)
+                    um = us
+                else:
+                    bm = q - ca * u
+                    um = u
                 if warm < WARM_PERIODS:
                     warm += 1
-                    b = q - ca * u
-                    P11 = u * u * R + Qb
+                    b = bm
+                    P11 = um * um * R + Qb
                     P12 = 0.0
                 else:
-                    S = P11 + u * u * (R + (gam * cdot) ** 2)
+                    S = P11 + um * um * (R + (gam * cdot) ** 2)
                     k1 = P11 / S
                     k2 = P12 / S
-                    e = q - ca * u - b
+                    e = bm - b
                     b += k1 * e
                     g += k2 * e
                     P22 -= k2 * P12
@@ -129,17 +152,20 @@ def charge_fusion(core, p, kernel, M):
         core.d_hat = dmap(y, cref, a0, a1, a2, a3)
 
     names = ("q", "ip", "b", "g", "P11", "P12", "P22", "rs", "j", "warm", "cprev", "cdot",
-             "n1", "n2", "first")
+             "n1", "n2", "first", "qs", "us")
 
     def get():
         st = kget()
         st["charge_fusion"] = dict(zip(names, (q, ip, b, g, P11, P12, P22, rs, j, warm, cprev,
-                                               cdot, n1, n2, first)))
+                                               cdot, n1, n2, first, qs, us)))
         return st
 
     def put(st):
-        nonlocal q, ip, b, g, P11, P12, P22, rs, j, warm, cprev, cdot, n1, n2, first
+        nonlocal q, ip, b, g, P11, P12, P22, rs, j, warm, cprev, cdot, n1, n2, first, qs, us
         cs = st["charge_fusion"]
+        missing = [n for n in names if n not in cs]
+        if missing:
+            raise ValueError(f"charge_fusion state lacks {', '.join(missing)}")
         vals = [float(cs[n]) for n in names]
         if not all(math.isfinite(x) for x in vals):
             raise ValueError("charge_fusion state is not finite")
@@ -151,5 +177,6 @@ def charge_fusion(core, p, kernel, M):
         j, warm = jj, min(ww, WARM_PERIODS)
         cprev, cdot, n1, n2 = vals[10:14]
         first = ff
+        qs, us = vals[15:17]
 
     return step, get, put

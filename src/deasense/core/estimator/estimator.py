@@ -109,6 +109,11 @@ class SelfSensingEstimatorCore(CoreBase):
               1e-6, 1e6),
         Param("kf_motion_tau", 5e-3, "s", "kf_rest_rate > 0: time constant of the first-order "
               "average of the motion indicator (at least T_s)", 1e-9, 10.0),
+        Param("kf_motion_floor", 0.0, "1/s", "kf_rest_rate > 0: the indicator's noise floor: "
+              "below it C counts as at rest (the rate is kf_rest_rate), from it to kf_motion the "
+              "rate rises linearly to kf_rate; the measurement noise alone keeps the indicator "
+              "near 0.5 1/s at the paper's injection, which with 0 (no floor) holds the rate "
+              "well above kf_rest_rate at rest; must be below kf_motion", 0.0, 1e6),
         Param("charge_fusion", 0, "", "1: C_hat from the charge the measured current carries, "
               "C = q / (v - Rs i) with q the integrated current, its offset anchored by the "
               "post-filtered RLS estimate (a Kalman filter on the offset and the leakage rate, "
@@ -132,6 +137,12 @@ class SelfSensingEstimatorCore(CoreBase):
               "used in u = v - Rs i; 0 uses it unaveraged", 0.0, 10.0),
         Param("cf_notch", 0.9, "", "charge_fusion: pole radius of the notch at f_e on the fused "
               "estimate (removes the ripple an Rs error leaves)", 0.0, 0.9999),
+        Param("cf_comb_lag", 0.0, "s", "charge_fusion: 0 measures the charge offset against the "
+              "post filter's output C_hat; > 0 against the comb output ahead of the Kalman filter "
+              "(post_filter 3), whose noise is white from one sensing period to the next and whose "
+              "error in motion is a delay, compared with the charge and voltage of cf_comb_lag "
+              "earlier (rounded to samples, below one sensing period; 0.8 ms: the comb's, "
+              "prefilter's and RLS's delay, = kf_lead)", 0.0, 1.0),
         Param("comb_fractional", 0, "", "non-integer M = 1/(T_s f_e) (600 Hz at 20 kHz: 33.33): "
               "0 refused; 1 the comb gets a fractional tap (filters.FractionalComb; model 5's "
               "prewarping uses f_e as given; the notch still needs an integer M)", 0, 1,
@@ -233,6 +244,9 @@ class SelfSensingEstimatorCore(CoreBase):
             if p["kf_motion_tau"] < p["T_s"]:
                 raise ParameterError(f"parameter kf_motion_tau = {p['kf_motion_tau']!r} s must be at "
                                      f"least T_s = {p['T_s']!r} s")
+            if not p["kf_motion_floor"] < p["kf_motion"]:
+                raise ParameterError(f"parameter kf_motion_floor = {p['kf_motion_floor']!r} 1/s must "
+                                     f"be below kf_motion = {p['kf_motion']!r} 1/s")
         if p["charge_fusion"]:
             if p["model"] != 5:
                 raise ParameterError(f"parameter charge_fusion = 1 needs model 5 (the prewarped "
@@ -245,6 +259,16 @@ class SelfSensingEstimatorCore(CoreBase):
             if self._frac is not None:
                 raise ParameterError(f"parameter charge_fusion = 1 needs an integer "
                                      f"M = 1/(T_s f_e), got {m:.9g}")
+            if p["cf_comb_lag"] > 0.0:
+                lag = round(p["cf_comb_lag"] / p["T_s"])
+                if p["post_filter"] != 3:
+                    raise ParameterError(f"parameter cf_comb_lag = {p['cf_comb_lag']!r} s needs "
+                                         f"post_filter = 3 (the comb ahead of a Kalman filter), "
+                                         f"got {p['post_filter']}")
+                if not 1 <= lag < self.M:
+                    raise ParameterError(f"parameter cf_comb_lag = {p['cf_comb_lag']!r} s is "
+                                         f"{lag} samples; it must be 1 to {self.M - 1} (less than "
+                                         f"one sensing period)")
         if p["post_filter"] == 3 and self._frac is not None:
             raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                                  f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
@@ -262,7 +286,7 @@ class SelfSensingEstimatorCore(CoreBase):
             raise StepError(f"initial time t0 = {t0!r} is not finite")
         kernel = {1: _kernel_c, 2: _kernel_rc, 3: _kernel_full}[self.n]
         self.t0 = float(t0)
-        self.C_hat = self.C_raw = p["C_init"]
+        self.C_hat = self.C_raw = self.C_comb = p["C_init"]
         self.Rs_hat = p["Rs_init"] if model in (1, 2, 5) else 0.0
         self.Rl_hat = p["Rl_init"] if model == 1 else 0.0
         self.d_hat = stroke(p["C_init"], p["c_ref"], p["calib_a0"], p["calib_a1"],
@@ -420,6 +444,7 @@ def _common(p, M):
                 calib=(p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]),
                 cmap=p["calib_map"], kf_q=p["kf_rate"] ** 3, kf_lead=p["kf_lead"],
                 kf_rest=p["kf_rest_rate"], kf_fast=p["kf_rate"], kf_v0=p["kf_motion"],
+                kf_floor=p["kf_motion_floor"],
                 kf_am=p["T_s"] / p["kf_motion_tau"],
                 ah=math.exp(-Ts / p["tau_hp"]) if p["tau_hp"] > 0.0 else 0.0,
                 vclean=Ts / p["v_clean_tau"] if p["v_clean_tau"] > 0.0 else 0.0,
@@ -631,6 +656,7 @@ class _CombKalman:
                 x = sqrt(x) if x > 0.0 else 0.0
             core.C_hat = Ch
             core.C_raw = C
+            core.C_comb = yk
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
 
         def get():
@@ -646,14 +672,16 @@ class _CombKalman:
 
     def _adaptive(self, core, c, M, ring, x0):
         """kf_rest_rate > 0 (issue 16, docs/BEST.md): the rate of the filter above is scheduled
-        per sample, r_k = r_rest + (r_fast - r_rest) min(1, m_k / kf_motion), q_k = r_k^3, on a
+        per sample, r_k = r_rest + (r_fast - r_rest) clip((m_k - m_0) / (kf_motion - m_0), 0, 1),
+        q_k = r_k^3 (m_0 = kf_motion_floor: the indicator's noise floor counts as rest), on a
         motion indicator m_k = m_{k-1} + a (|c_dot_f / y_k| - m_{k-1}), a = T_s / kf_motion_tau,
         from a second filter (c_f, c_dot_f) at the fixed rate r_fast = kf_rate on the same comb
         output y_k (its velocity, not the scheduled filter's own, so that the detection does not
         wait for the slow filter).  At rest the output averages over ~1/r_rest (the current
         channel's noise tails were the peaks), in a snap-through it has kf_rate's bandwidth."""
         Ts, lead = c["Ts"], c["kf_lead"]
-        rf, rr, iv0, am = c["kf_fast"], c["kf_rest"], 1.0 / c["kf_v0"], c["kf_am"]
+        rf, rr, am, m0 = c["kf_fast"], c["kf_rest"], c["kf_am"], c["kf_floor"]
+        iv0 = 1.0 / (c["kf_v0"] - m0)
         dr = rf - rr
         qf = rf ** 3
         f11, f12, f22 = qf * Ts ** 3 / 3.0, qf * Ts ** 2 / 2.0, qf * Ts
@@ -691,8 +719,9 @@ class _CombKalman:
             F12 -= k1 * F12
             F11 -= k1 * F11
             m += am * ((abs(fv / yk) if yk > 0.0 else 1e300) - m)
-            w = m * iv0
-            r = rf if w >= 1.0 else rr + dr * w
+            w = (m - m0) * iv0
+            r = rf if w >= 1.0 else (rr + dr * w if w > 0.0 else rr)
+            core.C_comb = yk
             q = r * r * r
             # the scheduled filter
             xc += Ts * xv
