@@ -116,7 +116,8 @@ class SelfSensingEstimatorCore(CoreBase):
               "well above kf_rest_rate at rest; must be below kf_motion", 0.0, 1e6),
         Param("charge_fusion", 0, "", "1: C_hat from the charge the measured current carries, "
               "C = q / (v - Rs i) with q the integrated current, its offset anchored by the "
-              "post-filtered RLS estimate (a Kalman filter on the offset and the leakage rate, "
+              "post-filtered RLS estimate or its comb output (cf_comb_lag; a Kalman filter on "
+              "the offset and the leakage rate, "
               "blended with the anchor by voltage; needs model 5, without v_clean_tau; issue 16, "
               ":mod:`deasense.core.estimator.charge`); 0 off (the paper)", 0, 1, integer=True,
               choices={0: "off (the paper)", 1: "charge fusion anchored by the RLS"}),
