@@ -80,30 +80,22 @@ def test_the_charge_path_follows_a_snap_through_without_lag():
         assert _rel(c, C, *rest).max() < 5e-4
 
 
-def test_with_noise_the_fused_estimate_is_quieter_at_kilovolts():
+@pytest.mark.parametrize("fusion,seed,bounds", [
+    (FUSION, 7, (0.8, 0.45, 0.6)),
+    (LAGGED, 7, (0.9, 0.3, 0.6)), (LAGGED, 8, (0.9, 0.3, 0.6)), (LAGGED, 9, (0.9, 0.3, 0.6))],
+    ids=["anchor-7", "comb-7", "comb-8", "comb-9"])
+def test_with_noise_the_fused_estimate_is_quieter_at_kilovolts(fusion, seed, bounds):
     """With the amplifier's noise (0.3 V, 0.2 uA) at 1.8 kV the fused C's error RMS is below the
-    anchor's: measured 0.68x at rest before the snap (the anchor already averages ~25 ms there),
-    0.34x in the snap, 0.48x after it."""
-    t, v, i, C = _rc(seed=7)
-    ours, anchor = _run(FUSION, v, i), _run(ANCHOR, v, i)
-    for (a, b), bound in (((0.2, 0.3), 0.8), ((0.3, 0.33), 0.45), ((0.34, 0.6), 0.6)):
+    anchor's, at rest before the snap, in the snap and after it.  Offset against the post
+    filter's output (cf_comb_lag 0), seed 7: measured 0.68x, 0.34x, 0.48x.  Against the comb
+    (cf_comb_lag 0.8 ms: its noise white from one period to the next, its error in motion a
+    delay, so the offset filter gets fresh information each period), seeds 7-9: 0.55-0.83x,
+    0.11-0.23x (cf_comb_lag 0 on the same seeds: 0.19-0.34x), 0.45-0.5x."""
+    t, v, i, C = _rc(seed=seed)
+    ours, anchor = _run(fusion, v, i), _run(ANCHOR, v, i)
+    for (a, b), bound in zip(((0.2, 0.3), (0.3, 0.33), (0.34, 0.6)), bounds):
         a, b = int(a / TS), int(b / TS)
         e_ours = np.sqrt(np.mean((ours[a:b] / C[a:b] - 1) ** 2))
-        e_anchor = np.sqrt(np.mean((anchor[a:b] / C[a:b] - 1) ** 2))
-        assert e_ours < bound * e_anchor, (a, b, e_ours, e_anchor)
-
-
-@pytest.mark.parametrize("seed", [7, 8, 9])
-def test_the_offset_against_the_comb_is_quieter_in_motion(seed):
-    """cf_comb_lag: the comb's noise is white from one period to the next and its error in
-    motion a delay, so the offset filter gets fresh information each period.  In the snap the
-    fused error RMS is 0.11-0.23x the anchor's (measured, seeds 7-9; against the post filter's
-    output, cf_comb_lag 0: 0.19-0.34x); at rest before it 0.55-0.83x, after it 0.45-0.5x."""
-    t, v, i, C = _rc(seed=seed)
-    lagged, anchor = _run(LAGGED, v, i), _run(ANCHOR, v, i)
-    for (a, b), bound in (((0.2, 0.3), 0.9), ((0.3, 0.33), 0.3), ((0.34, 0.6), 0.6)):
-        a, b = int(a / TS), int(b / TS)
-        e_ours = np.sqrt(np.mean((lagged[a:b] / C[a:b] - 1) ** 2))
         e_anchor = np.sqrt(np.mean((anchor[a:b] / C[a:b] - 1) ** 2))
         assert e_ours < bound * e_anchor, (a, b, e_ours, e_anchor)
 

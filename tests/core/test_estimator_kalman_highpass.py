@@ -193,17 +193,23 @@ def test_clean_refusals(kw, name):
         Core(**kw)
 
 
-def test_clean_state_round_trip():
+def _round_trip(kw, v, i, split):
+    """The state after ``split`` samples, through JSON, continues exactly as the original;
+    returns that state."""
     import json
-    v, i = _rc(3000)
-    kw = dict(tau_hp=1.6e-3, v_clean_tau=1e-2, post_filter=3)
     e = Core(**kw)
-    e.process(v[:1234], i[:1234], t0=0.0)
+    e.process(v[:split], i[:split], t0=0.0)
     st = json.loads(json.dumps(e.get_state()))
-    first = e.process(v[1234:], i[1234:])
+    first = e.process(v[split:], i[split:])
     fresh = Core(**kw)
     fresh.set_state(st)
-    assert fresh.process(v[1234:], i[1234:]) == first
+    assert fresh.process(v[split:], i[split:]) == first
+    return st
+
+
+def test_clean_state_round_trip():
+    v, i = _rc(3000)
+    _round_trip(dict(tau_hp=1.6e-3, v_clean_tau=1e-2, post_filter=3), v, i, 1234)
 
 
 def _adaptive_reference(y, Ts, rate, rest, v0, tau, lead, x0, P0=1e6, floor=0.0):
@@ -326,16 +332,9 @@ def test_adaptive_refusals(kw, name):
 
 
 def test_adaptive_state_round_trip_and_off_is_bit_identical():
-    import json
     v, i, _ = _rc_steps(5000)
-    kw = dict(tau_hp=1.6e-3, post_filter=3, kf_rest_rate=40.0, calib_map=1, c_ref=9e-11)
-    e = Core(**kw)
-    e.process(v[:3111], i[:3111], t0=0.0)
-    st = json.loads(json.dumps(e.get_state()))
-    first = e.process(v[3111:], i[3111:])
-    fresh = Core(**kw)
-    fresh.set_state(st)
-    assert fresh.process(v[3111:], i[3111:]) == first
+    st = _round_trip(dict(tau_hp=1.6e-3, post_filter=3, kf_rest_rate=40.0, calib_map=1,
+                          c_ref=9e-11), v, i, 3111)
     with pytest.raises(ParameterError, match="kalman"):
         Core(tau_hp=1.6e-3, post_filter=3, calib_map=1, c_ref=9e-11).set_state(st)
     off = Core(post_filter=3, kf_rest_rate=0.0).process(v, i, t0=0.0)

@@ -11,13 +11,13 @@ landed, and were not looked at while either was tuned).
 Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 301 302`), best / paper:
 
     run            seed 301: peak  RMS     seed 302: peak  RMS
-    Sine0p5Hz                0.45  0.36              0.55  0.35
-    Sweep0to2Hz              0.45  0.38              0.59  0.38
-    Sweep0to10Hz             0.50  0.36              0.42  0.36
-    SquareWave               0.42  0.40              0.65  0.41
+    Sine0p5Hz                0.45  0.36              0.56  0.35
+    Sweep0to2Hz              0.43  0.38              0.59  0.38
+    Sweep0to10Hz             0.51  0.35              0.43  0.35
+    SquareWave               0.42  0.40              0.64  0.41
 
 The RMS target (no worse) is met on every run with room (0.35-0.41); the peak target
-(<= 0.5 on every run) on four of the eight (three of eight on seeds 401/402): the
+(<= 0.5 on every run) on four of the eight (four of eight on seeds 401/402): the
 peaks left are noise excursions in the snap-downs at 300-350 V, where the output is the RLS
 anchor and the current channel's noise is what is left (docs/BEST.md says what bounds them,
 with numbers).  The bounds below are the measured ratios plus a modest margin, so a change
@@ -34,8 +34,8 @@ SEEDS = (301, 302)
 BEST_RATIOS = {
     "Sine0p5Hz": (0.56, 0.36),
     "Sweep0to2Hz": (0.60, 0.39),
-    "Sweep0to10Hz": (0.51, 0.36),
-    "SquareWave": (0.66, 0.42),
+    "Sweep0to10Hz": (0.51, 0.35),
+    "SquareWave": (0.64, 0.41),
 }
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
@@ -65,7 +65,7 @@ def test_best_calibration_is_fitted_on_the_calibration_run(built):
     # the physics map: a1 is the cone's w = 5 mm (measured 5.001 mm: the charge path's C is
     # unbiased, so c_ref is the flat membrane's C0 and nothing else bends the map)
     assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
-    assert summary["rms_um"] < 6.0      # measured 5.30 um; the paper's configuration: 14.66 um
+    assert summary["rms_um"] < 6.0      # measured 5.27 um; the paper's configuration: 14.66 um
 
 
 def test_best_ssv_applies_to_every_validation_ssp(built):

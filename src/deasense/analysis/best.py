@@ -43,8 +43,9 @@ import numpy as np
 #:   (~1.4 ms) at 5 /s (kf_rest_rate, kf_motion_floor, kf_motion);
 #: * that estimate as the anchor of the charge fusion (charge_fusion 1): C = q / (v - Rs i)
 #:   with q the integrated current, the offset of q tracked against the comb output 0.8 ms
-#:   earlier (cf_comb_lag: white per period, its motion error a delay), blended with the
-#:   anchor below ~600 V (cf_u0), a notch at f_e; chosen by the tuning in docs/BEST.md;
+#:   earlier (cf_comb_lag: white per period, its motion error a delay, so the offset filter
+#:   needs no extra doubt in motion: cf_motion 0), blended with the anchor below ~600 V
+#:   (cf_u0), a notch at f_e; chosen by the tuning in docs/BEST.md;
 #: * the physics calibration map of the cone (calib_map 1).
 #: The RLS chain all three configurations share after the model: Table I's mu, prefilter and
 #: comb, the high-pass and the Kalman filter.
@@ -84,6 +85,7 @@ CONFIG = {
     "estimator.kf_motion_floor": 0.8,
     "estimator.cf_anchor_noise": 4.5e-13,
     "estimator.cf_comb_lag": 0.8e-3,
+    "estimator.cf_motion": 0.0,
 }
 
 #: The best configuration before the charge fusion (model 2 with the cleaned voltage and the
@@ -252,7 +254,7 @@ OPTIONS = {
     "... + kf_rest_rate 5, kf_motion_floor 0.8, kf_motion 5 (the anchor's rest rate at rest)": {
         **CHARGE_FIRST, **{k: CONFIG[k] for k in ("estimator.kf_rest_rate", "estimator.kf_motion",
                                                   "estimator.kf_motion_floor")}},
-    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F (b against the comb) = best": CONFIG,
+    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F, cf_motion 0 (b against the comb) = best": CONFIG,
 }
 
 

@@ -8,6 +8,8 @@ on the calibration run's C_hat and applied to the validation runs, as for the sh
 
     python -m deasense.analysis.best_prototypes      # prints the docs/BEST.md prototype lines
     python -m deasense.analysis.best_prototypes --adaptive   # the Kalman rate schedules
+    python -m deasense.analysis.best_prototypes --second-step   # the second step's tuning rows
+    python -m deasense.analysis.best_prototypes --bounds     # what bounds the peaks now
 
 Prototypes: a longer comb (P sensing periods), delay compensation by the least-squares line
 through the last N comb outputs evaluated ahead of the comb's group delay, and the windowed
@@ -32,8 +34,9 @@ def record(name, quiet=False):
     from ..cosim.system import run_system
     p = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0} if quiet else {}
     r = run_system(SSP_DIR / f"{name}.ssp", parameters=p,
-                   record=["amplifier.v_meas", "amplifier.i_meas", "plant.d"])
-    return {"t": r.time, "v": r["amplifier.v_meas"], "i": r["amplifier.i_meas"], "d": r["plant.d"]}
+                   record=["amplifier.v_meas", "amplifier.i_meas", "plant.d", "plant.C"])
+    return {"t": r.time, "v": r["amplifier.v_meas"], "i": r["amplifier.i_meas"], "d": r["plant.d"],
+            "C": r["plant.C"]}
 
 
 def paper_chain(D, **kw):
@@ -91,15 +94,19 @@ OPTIONS = {
 }
 
 
-def scheduled_kalman(y, rates, lead=0.8e-3, P0=1e6):
+def scheduled_kalman(y, rates, lead=0.8e-3, P0=1e6, acc=None):
     """Post filter 3's constant-velocity Kalman filter on y (measurement variance 1) with a
-    per-sample rate (q_k = rates_k^3); returns (output c + lead c_dot, c_dot)."""
+    per-sample rate (q_k = rates_k^3); ``acc``: a known acceleration of C per sample, fed as
+    the model's input (the oracle motion prior of ``--bounds``).  Returns (output
+    c + lead c_dot, c_dot)."""
     out, vel = np.empty(y.size), np.empty(y.size)
     xc, xv, P11, P12, P22 = float(y[0]), 0.0, P0, 0.0, P0
     t2, t3 = TS * TS / 2.0, TS ** 3 / 3.0
+    acc = np.zeros(y.size) if acc is None else acc
     for k in range(y.size):
         q = float(rates[k]) ** 3
-        xc += TS * xv
+        xc += TS * xv + t2 * acc[k]
+        xv += TS * acc[k]
         P11 += TS * (2.0 * P12 + TS * P22) + q * t3
         P12 += TS * P22 + q * t2
         P22 += q * TS
@@ -167,9 +174,141 @@ ADAPTIVE = {
 }
 
 
+def _config_kw(config):
+    return {k.split(".", 1)[1]: v for k, v in config.items() if k != "estimator.calib_map"}
+
+
+def _calibrated(pipe, cal):
+    """The physics map of ``pipe``'s C_hat fitted on the calibration run ``cal``."""
+    c = pipe(cal)
+    k = cal["t"] >= cal["t"][0] + 0.05
+    return calibration_map(fit_physics_map(c[k], cal["d"][k]))
+
+
+def second_step(data=None):
+    """``--second-step``: the tuning rows of docs/BEST.md's "The second step" that are shipped
+    estimator parameters, with the shipped core on recorded signals: each point with its own
+    physics map fitted on the calibration run; calibration run | Sweep0to10Hz, with the
+    measurement noise and without (shipped seeds)."""
+    from .best import CHARGE_FIRST, CONFIG
+    data = data or {(n, q): record(n, q) for n in ("Calibration", "Sweep0to10Hz")
+                    for q in (False, True)}
+    lag = {"estimator.cf_comb_lag": 0.8e-3}
+    floor = {"estimator.kf_rest_rate": 5.0, "estimator.kf_motion_floor": 0.8}
+    rows = {"the charge fusion as it first landed": CHARGE_FIRST}
+    for r in (20.0, 10.0, 5.0):
+        rows[f"kf_rest_rate {r:g}, no floor"] = {**CHARGE_FIRST, "estimator.kf_rest_rate": r}
+    for ms in (0.5, 0.65, 0.8, 0.95):
+        rows[f"b against the comb {ms} ms earlier"] = {**CHARGE_FIRST, "estimator.cf_comb_lag": ms * 1e-3}
+    rows["comb 0.8 ms, cf_anchor_noise 3e-13"] = {**CHARGE_FIRST, **lag, "estimator.cf_anchor_noise": 3e-13}
+    for v0 in (3.0, 5.0):
+        for u0 in (400.0, 600.0, 900.0):
+            rows[f"+ floor 0.8, rest 5, kf_motion {v0:g}, cf_u0 {u0:g}"] = {
+                **CHARGE_FIRST, **lag, **floor, "estimator.cf_anchor_noise": 3e-13,
+                "estimator.kf_motion": v0, "estimator.cf_u0": u0}
+    for noise in (2e-13, 4.5e-13, 6e-13, 8e-13):
+        rows[f"floor 0.8, rest 5, kf_motion 5, cf_anchor_noise {noise:g}, cf_motion 1 ms"] = {
+            **CONFIG, "estimator.cf_anchor_noise": noise, "estimator.cf_motion": 1e-3}
+    for ms in (0.3, 0.5):
+        rows[f"best, cf_motion {ms} ms"] = {**CONFIG, "estimator.cf_motion": ms * 1e-3}
+    for noise in (3e-13, 6e-13):
+        rows[f"best, cf_anchor_noise {noise:g}"] = {**CONFIG, "estimator.cf_anchor_noise": noise}
+    rows["best (cf_motion 0)"] = CONFIG
+    rows["best, rest 10"] = {**CONFIG, "estimator.kf_rest_rate": 10.0}
+    for label, config in rows.items():
+        pipe = lambda D, kw=_config_kw(config): paper_chain(D, **kw)
+        cells = []
+        for q in (False, True):
+            f = _calibrated(pipe, data[("Calibration", q)])
+            cells.append(" | ".join("%.3f/%.3f" % figures(data[(n, q)], f(pipe(data[(n, q)])))
+                                    for n in ("Calibration", "Sweep0to10Hz")))
+        print(f"| {label} | {cells[0]} | {cells[1]} |", flush=True)
+
+
+def bounds(data=None):
+    """``--bounds``: the measurements behind docs/BEST.md's "What bounds it now", with the best
+    configuration's shipped core on recorded signals (shipped seeds):
+
+    1. the motion indicator at rest (calibration run, actuation 300-500 V): the fixed-rate
+       twin's |dC/dt| / C averaged over kf_motion_tau, with and without measurement noise;
+    2. the runs replayed with one channel's noise removed (that channel from the noise-free
+       run, whose plant trajectory is the same: the noise is the measurement's only);
+    3. the oracle motion prior: the post filter's Kalman filter on the comb output with the
+       true C's acceleration (0.8 ms late like the comb, averaged over one period) as a known
+       input, exact, low-passed over 5 ms, 20 % too small (anchor alone, no charge fusion);
+    4. the noise (noisy minus noise-free output, in % of the true C) of the comb, the anchor
+       (the post filter's output) and the fused estimate by actuation voltage in the
+       calibration run: its std, the comb's autocorrelation at one and five sensing periods,
+       and the std of its 25 ms moving average against white noise's."""
+    from scipy.signal import lfilter
+    from .best import CONFIG
+    names = ("Calibration", "Sweep0to2Hz", "Sweep0to10Hz")
+    data = data or {(n, q): record(n, q) for n in names for q in (False, True)}
+    kw = _config_kw(CONFIG)
+    comb_kw = dict(kw, post_filter=1, kf_rest_rate=0.0, kf_motion_floor=0.0, charge_fusion=0,
+                   cf_comb_lag=0.0)
+    M = int(round(1.0 / (TS * FE)))
+    print("1. motion indicator at rest (calibration run, 300-500 V), 10 / 50 / 90 %:")
+    for q in (False, True):
+        D = data[("Calibration", q)]
+        y = paper_chain(D, **comb_kw)
+        _, vel = scheduled_kalman(y, np.full(y.size, kw["kf_rate"]))
+        a = TS / kw["kf_motion_tau"]
+        m = lfilter([a], [1.0, a - 1.0], np.abs(vel / y))
+        vb = np.convolve(D["v"], np.ones(10 * M) / (10 * M), "same")
+        rest = (vb >= 300.0) & (vb < 500.0) & (D["t"] >= 0.1)
+        print("   %-9s %s 1/s" % ("noise-free" if q else "noisy",
+                                 " / ".join("%.2f" % x for x in np.percentile(m[rest], [10, 50, 90]))))
+    best = lambda D: paper_chain(D, **kw)
+
+    def peaks(get):
+        runs = {n: get(n) for n in names}
+        f = _calibrated(best, runs["Calibration"])
+        return " / ".join("%.2f" % figures(runs[n], f(best(runs[n])))[1] for n in names)
+
+    print("2. peaks, calibration / Sweep0to2Hz / Sweep0to10Hz [%]:")
+    for label, ch in (("both noises", None), ("no voltage noise", "v"), ("no current noise", "i")):
+        get = lambda n, ch=ch: dict(data[(n, False)], **({ch: data[(n, True)][ch]} if ch else {}))
+        print(f"   {label:<17} {peaks(get)}")
+    print("3. oracle motion prior, anchor alone, RMS/peak calibration / Sweep0to2Hz / Sweep0to10Hz [%]:")
+    for label, mod, rate in (("exact, rate 5", lambda x: x, 5.0),
+                             ("low-passed 5 ms, rate 10", lambda x: np.convolve(x, np.ones(100) / 100, "same"), 10.0),
+                             ("x 0.8, rate 10", lambda x: 0.8 * x, 10.0),
+                             ("x 0.8, rate 40", lambda x: 0.8 * x, 40.0)):
+        def pipe(D, mod=mod, rate=rate):
+            lagged = np.concatenate([np.full(16, D["C"][0]), D["C"][:-16]])
+            acc = np.convolve(np.gradient(np.gradient(lagged, TS), TS), np.ones(M) / M, "same")
+            y = paper_chain(D, **comb_kw)
+            return scheduled_kalman(y, np.full(y.size, rate), lead=kw["kf_lead"], acc=mod(acc))[0]
+        runs = {n: data[(n, False)] for n in names}
+        f = _calibrated(pipe, runs["Calibration"])
+        print(f"   {label:<26} " + " ".join("%.3f/%.2f" % figures(runs[n], f(pipe(runs[n]))) for n in names))
+    print("4. noise in % of C by actuation voltage (calibration run): comb / anchor / fused std;"
+          " comb autocorrelation at 1 / 5 periods; comb 25 ms average std (white noise's)")
+    noisy, quiet = data[("Calibration", False)], data[("Calibration", True)]
+    true = np.concatenate([[noisy["C"][0]], noisy["C"][:-1]])   # output k + 1 is after sample k
+    anchor_kw = dict(kw, charge_fusion=0, cf_comb_lag=0.0)
+    noise = {lab: 100.0 * (paper_chain(noisy, **o) - paper_chain(quiet, **o)) / true
+             for lab, o in (("comb", comb_kw), ("anchor", anchor_kw), ("fused", kw))}
+    vb = np.convolve(noisy["v"], np.ones(10 * M) / (10 * M), "same")
+    for lo, hi in ((300, 500), (500, 1000), (1000, 1800), (1800, 2500)):
+        band = (vb >= lo) & (vb < hi) & (noisy["t"] >= 0.1)
+        z = noise["comb"][band] - noise["comb"][band].mean()
+        ac = [np.mean(z[:-L] * z[L:]) / np.var(z) for L in (M, 5 * M)]
+        avg = np.convolve(noise["comb"], np.ones(25 * M) / (25 * M), "same")[band]
+        print("   %4d-%4d V: %s; %.2f / %.2f; %.3f (%.3f)" % (
+            lo, hi, " / ".join("%.3f" % noise[k][band].std() for k in ("comb", "anchor", "fused")),
+            ac[0], ac[1], avg.std(), z.std() / np.sqrt(25)))
+
+
 def main(options=None):
-    """Print the prototype rows of docs/BEST.md (``--adaptive``: the rate schedules)."""
+    """Print the prototype rows of docs/BEST.md (``--adaptive``: the rate schedules;
+    ``--second-step``, ``--bounds``: the measurements of the second step)."""
     import sys
+    if options is None and "--second-step" in sys.argv[1:]:
+        return second_step()
+    if options is None and "--bounds" in sys.argv[1:]:
+        return bounds()
     if options is None:
         options = ADAPTIVE if "--adaptive" in sys.argv[1:] else OPTIONS
     data = {(n, q): record(n, q) for n in ("Calibration",) + RUNS for q in (False, True)}

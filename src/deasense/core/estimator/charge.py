@@ -43,7 +43,8 @@ one sensing period of the RLS, its noise white from one period to the next (an e
 single-window estimate, ERROR_BUDGET.md section 4) and its error in motion a delay, the comb's,
 prefilter's and RLS's 0.8 ms.  The charge and the voltage it is compared with are those of
 ``cf_comb_lag`` earlier (a snapshot D samples before the period's end, D < M), and the offset
-is carried forward by the leakage over those D samples, ``b = a^D (q_s - C_comb u_s)``.
+is carried forward by the leakage over those D samples, ``b = a^D (q_s - C_comb u_s)``
+(C_comb: the post filter's ``comb_output()``, read at the period's end).
 
 Until the anchor has been excited for ``WARM_PERIODS`` sensing periods, b is set from it
 directly (the RLS is still converging from C_init); while the excitation monitor holds the
@@ -83,6 +84,7 @@ def charge_fusion(core, p, kernel, M):
     lag = round(p["cf_comb_lag"] / Ts)     # 0: b against C_hat now; else the comb, lag earlier
     jsnap = M - lag                        # where in the period the charge is kept for it
     aD = a ** lag
+    comb = core.comb_output if lag else None
     # the state lives in closure cells, as in the kernels (cheaper than attributes)
     q = ip = b = g = P11 = P12 = cdot = n1 = n2 = qs = us = 0.0
     P22 = g0var
@@ -121,7 +123,7 @@ def charge_fusion(core, p, kernel, M):
             P22 += Qg
             if core.excited:
                 if lag:
-                    bm = aD * (qs - core.C_comb * us)
+                    bm = aD * (qs - comb() * us)
                     um = us
                 else:
                     bm = q - ca * u

@@ -287,7 +287,7 @@ class SelfSensingEstimatorCore(CoreBase):
             raise StepError(f"initial time t0 = {t0!r} is not finite")
         kernel = {1: _kernel_c, 2: _kernel_rc, 3: _kernel_full}[self.n]
         self.t0 = float(t0)
-        self.C_hat = self.C_raw = self.C_comb = p["C_init"]
+        self.C_hat = self.C_raw = p["C_init"]
         self.Rs_hat = p["Rs_init"] if model in (1, 2, 5) else 0.0
         self.Rl_hat = p["Rl_init"] if model == 1 else 0.0
         self.d_hat = stroke(p["C_init"], p["c_ref"], p["calib_a0"], p["calib_a1"],
@@ -524,6 +524,7 @@ def _post_filter(core, c, M, x0):
     if pf == 3:
         kal = _CombKalman(core, c, M, ring, x0)
         post = kal.step
+        core.comb_output = kal.comb    # read once per period (charge fusion's cf_comb_lag)
     if c["cmap"] == 1 and pf != 3:
         # the physics map (calibration.physics_map): same filters, s = sqrt(max(x, 0)) for x;
         # separate closures so that the paper's path stays exactly as it was
@@ -657,11 +658,13 @@ class _CombKalman:
                 x = sqrt(x) if x > 0.0 else 0.0
             core.C_hat = Ch
             core.C_raw = C
-            core.C_comb = yk
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
 
         def get():
             return [xc, xv, P11, P12, P22, j, sc]
+
+        def comb():
+            return sc * invM
 
         def put(v):
             nonlocal xc, xv, P11, P12, P22, j, sc
@@ -669,7 +672,7 @@ class _CombKalman:
             j = int(v[5])
             sc = float(v[6])
 
-        self.step, self.get, self.put = step, get, put
+        self.step, self.get, self.put, self.comb = step, get, put, comb
 
     def _adaptive(self, core, c, M, ring, x0):
         """kf_rest_rate > 0 (issue 16, docs/BEST.md): the rate of the filter above is scheduled
@@ -722,7 +725,6 @@ class _CombKalman:
             m += am * ((abs(fv / yk) if yk > 0.0 else 1e300) - m)
             w = (m - m0) * iv0
             r = rf if w >= 1.0 else (rr + dr * w if w > 0.0 else rr)
-            core.C_comb = yk
             q = r * r * r
             # the scheduled filter
             xc += Ts * xv
@@ -749,6 +751,9 @@ class _CombKalman:
         def get():
             return [xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m]
 
+        def comb():
+            return sc * invM
+
         def put(v):
             nonlocal xc, xv, P11, P12, P22, j, sc, fc, fv, F11, F12, F22, m
             xc, xv, P11, P12, P22 = (float(a) for a in v[:5])
@@ -756,7 +761,7 @@ class _CombKalman:
             sc = float(v[6])
             fc, fv, F11, F12, F22, m = (float(a) for a in v[7:13])
 
-        self.step, self.get, self.put = step, get, put
+        self.step, self.get, self.put, self.comb = step, get, put, comb
 
 
 def _floats(seq, n, what):
