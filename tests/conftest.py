@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 def _stale() -> bool:
     sources = [p for p in (ROOT / "src" / "deasense").rglob("*") if p.suffix in (".py", ".c")]
-    sources += list((SSP_DIR / "src").rglob("*"))
+    sources += list((ROOT / "src" / "deasense" / "data").rglob("*"))
     sources.append(ROOT / "build_fmus.py")
     newest = max(p.stat().st_mtime for p in sources if p.is_file())
     outputs = [FMU_DIR / f"{n}.fmu" for n in FMU_NAMES] + [SSP_DIR / "DEASelfSensing.ssp"]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from deasense.analysis import control_design as cd
+from deasense.cosim.project import SOURCES
 
 
 def test_self_sensed_stroke_lags_about_one_millisecond(built):
@@ -34,7 +35,7 @@ def test_core_defaults_are_the_shipped_tuning():
     from deasense.core.controller import PositionControllerCore
     from deasense.cosim.ssp import read_ssv
     defaults = {p.name: p.default for p in PositionControllerCore.PARAMETERS}
-    bound = read_ssv(cd.REPO / "ssp" / "src" / "experiments" / "ClosedLoop.ssv")
+    bound = read_ssv(SOURCES / "experiments" / "ClosedLoop.ssv")
     for name in ("Kp", "T_i", "Kd", "T_f", "gamma"):
         assert defaults[name] == pytest.approx(bound[f"controller.{name}"], rel=1e-12), name
 
@@ -82,7 +83,7 @@ def test_shipped_gains_margins_and_fairness():
     margin and 11 dB of gain margin at every stroke, crossover 18-30 Hz (measured 30.6-58.0 deg,
     12.3-12.9 dB, 18.3-26.5 Hz); the least margin is on the NBS branch."""
     from deasense.cosim.ssp import read_ssv
-    root = cd.REPO / "ssp" / "src" / "experiments"
+    root = SOURCES / "experiments"
     own = {k: v for k, v in read_ssv(root / "ClosedLoop.ssv").items() if k.startswith("controller.")}
     ref = {k: v for k, v in read_ssv(root / "ClosedLoopSensor.ssv").items() if k.startswith("controller.")}
     assert own == ref

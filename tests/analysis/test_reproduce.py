@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from deasense.cli.commands import main
+from deasense.cli import main
 
 
 def test_reproduce_quick_writes_the_report(built, tmp_path, capsys):

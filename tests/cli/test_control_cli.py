@@ -3,7 +3,7 @@ from __future__ import annotations
 
 
 def test_run_of_a_closed_loop_ssp_writes_the_control_figure(built, tmp_path, capsys):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     rc = main(["run", str(built["ssp"] / "ClosedLoop.ssp"), "--master", "cores",
                "--stop-time", "0.7", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
@@ -17,7 +17,7 @@ def test_run_of_a_closed_loop_ssp_writes_the_control_figure(built, tmp_path, cap
 
 
 def test_open_loop_runs_draw_no_control_figure(built, tmp_path, capsys):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     assert main(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--master", "cores",
                  "--stop-time", "0.1", "--out", str(tmp_path), "--quiet"]) == 0
     folder = tmp_path / "runs" / "Sine0p5Hz+stop0.1+cores"

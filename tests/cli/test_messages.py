@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from deasense.cli.commands import main
+from deasense.cli import main
 from deasense.cli.overrides import UsageError, check_overrides
 from deasense.cosim.ssp import read_ssp
 
@@ -107,8 +107,8 @@ def test_set_values_take_the_declared_type():
 
 
 def read_ssp_of(name):
-    from deasense.cli.commands import SSP_DIR
-    return read_ssp(SSP_DIR / f"{name}.ssp")
+    from deasense.cosim.project import current
+    return read_ssp(current().ssp(name))
 
 
 @pytest.mark.parametrize("master", MASTERS)

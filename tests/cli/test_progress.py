@@ -5,7 +5,7 @@ import io
 
 import pytest
 
-from deasense.cli.commands import main
+from deasense.cli import main
 from deasense.cosim.runner import _Progress
 
 
@@ -47,10 +47,9 @@ def test_progress_callbacks_of_the_cores_and_the_stock_master(built):
 def test_the_noise_free_pass_says_what_it_does(built, tmp_path, capsys, monkeypatch):
     """`deasense table` announces the second pass and reports each of its runs (it printed
     nothing for about 10 s); run here on a shortened validation list."""
-    from deasense.cli import commands
-    from deasense.cosim import experiments
-    monkeypatch.setattr(experiments, "VALIDATION", ("SquareWave",))
-    monkeypatch.setattr(commands, "calibration_state", lambda: "current")
+    from deasense.analysis import table
+    monkeypatch.setattr(table, "VALIDATION", ("SquareWave",))
+    monkeypatch.setattr(table, "calibration_state", lambda project: "current")
     rc = main(["table", "--master", "cores", "--out", str(tmp_path), "--quiet"])
     out = capsys.readouterr().out
     assert rc == 0

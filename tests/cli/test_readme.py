@@ -38,7 +38,7 @@ def test_every_deasense_command_in_the_readme_parses(monkeypatch):
     import argparse
     import shlex
 
-    from deasense.cli.commands import main
+    from deasense.cli import main
 
     class Parsed(Exception):
         pass

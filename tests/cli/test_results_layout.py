@@ -7,8 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
-from deasense.cli.commands import main, table_job, table_run
-from deasense.cli.layout import OUTPUT_INTERVAL, decimation, run_name, save_result
+from deasense.analysis.table import table_job, table_run
+from deasense.cli import main
+from deasense.analysis.layout import OUTPUT_INTERVAL, decimation, run_name, save_result
 from deasense.cosim.results import Result
 from deasense.cosim.system import run_system
 
@@ -104,7 +105,7 @@ def test_the_main_jobs_run_writes_its_files_into_the_table_folder(built, tmp_pat
 def test_the_stock_masters_rows_are_thinned_at_the_same_points(built):
     """The stock master has no row at t0 (its first is t0 + h): the kept rows are still the
     multiples of the output interval."""
-    from deasense.cli.layout import thinned
+    from deasense.analysis.layout import thinned
     from deasense.cosim.stock import run_stock
     r = run_stock(built["ssp"] / "Sine0p5Hz.ssp", 0.01, 5e-5, built["ssp"] / "Sine0p5Hz.ssv")
     t = thinned(r, 5)

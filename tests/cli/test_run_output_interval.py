@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deasense.cli.commands import main
+from deasense.cli import main
 from deasense.cosim.results import Result
 from deasense.cosim.system import run_system
 

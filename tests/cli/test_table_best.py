@@ -1,7 +1,8 @@
 """`deasense table --config best` (issue 16): the second table and the ratios, from the runs'
 figures (the runs themselves are tests/cosim/test_best.py's)."""
 from deasense.analysis.accuracy import Errors, format_table
-from deasense.cli.commands import TableRun, best_tables, main
+from deasense.analysis.table import TableRun, best_tables
+from deasense.cli import main
 
 
 def _run(name, rms, peak):

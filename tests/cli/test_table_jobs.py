@@ -11,7 +11,7 @@ import dataclasses
 
 
 def test_main_job_runs_give_the_same_results_serially_and_on_two_processes(built, tmp_path):
-    from deasense.cli.commands import table_job
+    from deasense.analysis.table import table_job
     from deasense.cosim.parallel import imap
     jobs = [(name, "noise-free", "cores", str(tmp_path), False, False, None)
             for name in ("Sine0p5Hz", "SquareWave")]

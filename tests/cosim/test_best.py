@@ -42,14 +42,14 @@ RMS_MARGIN = 0.02
 
 
 def test_shipped_best_configuration_is_current(built):
-    """ssp/src/best.ssv was written by the command from the current cores, the calibration run
-    and CONFIG (its fingerprint), and ssp/Best.ssv is its copy."""
+    """The shipped best.ssv was written by the command from the current cores, the calibration
+    run and CONFIG (its fingerprint), and ssp/Best.ssv is its copy."""
     from deasense.analysis.best import CONFIG, best_state, read_best
-    from deasense.cli.commands import SSP_DIR
-    src = SSP_DIR / "src" / "best.ssv"
+    from deasense.cosim.project import SOURCES
+    src = SOURCES / "best.ssv"
     assert "Written by deasense.analysis.best.write_best" in src.read_text()
-    assert best_state() == "current", "run `deasense calibrate --config best` and commit ssp/src/best.ssv"
-    assert (SSP_DIR / "Best.ssv").read_bytes() == src.read_bytes()
+    assert best_state() == "current", "run `deasense calibrate --config best` and commit best.ssv"
+    assert (built["ssp"] / "Best.ssv").read_bytes() == src.read_bytes()
     values = read_best()
     assert all(k.startswith("estimator.") for k in values)
     assert {k: values[k] for k in CONFIG} == CONFIG

@@ -71,15 +71,15 @@ def test_each_ssp_carries_the_fmus_its_ssd_uses(built):
 
 def test_calibration_fingerprint_ignores_the_controller(built, monkeypatch):
     """The calibration run has no controller: its fingerprint hashes only the FMUs it uses."""
-    from deasense.cli import commands
+    from deasense.analysis import calibration
     from deasense.cosim.packaging import compose_ssd, fmus_of
-    assert fmus_of(compose_ssd("Calibration", commands.SSP_DIR)[0]) == \
+    assert fmus_of(compose_ssd("Calibration")[0]) == \
         ["Amplifier", "DEAPlant", "SelfSensingEstimator"]
-    before = commands.calibration_fingerprint()
-    real = commands._fmu_sources
-    monkeypatch.setattr(commands, "_fmu_sources", lambda name: {"x.py": b"changed"}
-                        if name == "PositionController" else real(name))
-    assert commands.calibration_fingerprint() == before
+    before = calibration.calibration_fingerprint()
+    real = calibration.fmu_sources
+    monkeypatch.setattr(calibration, "fmu_sources", lambda path: {"x.py": b"changed"}
+                        if path.stem == "PositionController" else real(path))
+    assert calibration.calibration_fingerprint() == before
 
 
 @pytest.mark.parametrize("reference,stop", [({}, 2.6), (SINE, 2.5)], ids=["staircase", "sine"])

@@ -86,7 +86,7 @@ def test_names_are_checked_before_any_run(sine, tmp_path):
 
 
 def test_command_line_refusals_are_one_line_before_any_run(sine, tmp_path, capsys):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     base = ["--stop-time", str(STOP), "--out", str(tmp_path)]
     for argv, msg in (
             ([str(sine.with_name("Sine0p5hz.ssp")), "--grid", "estimator.mu=0.7"],
@@ -138,7 +138,7 @@ def test_runner_master_point_is_the_plain_runs(sine, tmp_path):
 
 
 def test_failed_point_is_recorded_resume_skips_done_points(sine, tmp_path, capsys):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     argv = [str(sine), "--grid", "estimator.mu=0.7,5", "--stop-time", str(STOP),
             "--master", "cores", "--workers", "2", "--out", str(tmp_path), "--quiet"]
     assert main(["sweep", *argv]) == 1  # a failed point: the sweep completes, the exit says so

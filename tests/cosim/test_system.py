@@ -110,13 +110,15 @@ def test_several_systems_side_by_side_in_one_process(built):
 
 
 def test_shipped_calibration_is_current():
-    """ssp/src/calibration.ssv was produced by `deasense calibrate` from the current cores and
-    calibration run (its fingerprint), not typed in or left stale."""
-    from deasense.cli.commands import CALIBRATION, calibration_state
-    assert CALIBRATION.exists()
-    text = CALIBRATION.read_text()
+    """The shipped calibration.ssv was produced by `deasense calibrate` from the current cores
+    and calibration run (its fingerprint), not typed in or left stale."""
+    from deasense.analysis.calibration import calibration_state
+    from deasense.cosim.project import SOURCES
+    calibration = SOURCES / "calibration.ssv"
+    assert calibration.exists()
+    text = calibration.read_text()
     assert "Written by `deasense calibrate`" in text
-    assert calibration_state() == "current", "run `make calibrate` and commit ssp/src/calibration.ssv"
+    assert calibration_state() == "current", "run `make calibrate` and commit calibration.ssv"
 
 
 # Table IV on the full runs, the shipped calibration, the in-process cores (bit-identical to the

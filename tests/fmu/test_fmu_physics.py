@@ -78,7 +78,7 @@ def test_amplifier_fmu_logs_clamping_once_per_episode(built):
 
 
 def test_cli_reports_bad_parameters_clearly(built, tmp_path, capsys):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     rc = main(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--stop-time", "0.01",
                "--set", "estimator.mu=2", "--out", str(tmp_path), "--quiet"])
     err = capsys.readouterr().err
@@ -90,19 +90,20 @@ def test_cli_reports_bad_parameters_clearly(built, tmp_path, capsys):
     (["--set", "plant.nope=1"], "no variable 'nope'"),
 ])
 def test_cli_rejects_bad_runs_with_a_message(built, tmp_path, capsys, argv, needle):
-    from deasense.cli.commands import main
+    from deasense.cli import main
     rc = main(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--out", str(tmp_path), "--quiet"] + argv)
     assert rc == 1 and needle in capsys.readouterr().err
 
 
 def test_cli_rejects_a_bare_ssd(built, tmp_path, capsys):
-    from deasense.cli.commands import main
-    rc = main(["run", str(built["ssp"] / "src" / "DEASelfSensing.ssd"), "--out", str(tmp_path)])
+    from deasense.cli import main
+    from deasense.cosim.project import SOURCES
+    rc = main(["run", str(SOURCES / "DEASelfSensing.ssd"), "--out", str(tmp_path)])
     assert rc == 1 and "not an .ssp archive" in capsys.readouterr().err
 
 
 def test_stock_results_carry_what_the_reports_need(built, tmp_path):
-    from deasense.cli.commands import _calibration_check
+    from deasense.analysis.calibration import calibration_check as _calibration_check
     from deasense.cosim.stock import run_stock
     r = run_stock(built["ssp"] / "Sine0p5Hz.ssp", 0.2, 5e-5, built["ssp"] / "Sine0p5Hz.ssv")
     assert r.meta["steps"] == 4000 and r.meta["step_size"] == 5e-5

@@ -40,7 +40,7 @@ def fit_calibration(C_hat, d, c_ref: float | None = None) -> dict:
 
 
 def fit_physics_map(C_hat, d, order: int = 1) -> dict:
-    """Least-squares fit of the physics map (``calib_map`` = 1, issue 16) to recorded
+    """Least-squares fit of the physics map (``calib_map`` = 1) to recorded
     (C_hat [F], d [m]) samples: d = a0 + a1 s (+ a2 s^2 + a3 s^3 up to ``order``) with
     s = sqrt(max(C_hat/c_ref - 1, 0)).
 

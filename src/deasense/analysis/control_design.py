@@ -1,4 +1,4 @@
-"""Tuning of the position loop (issue 17): the linearised loop, its margins, the delay of
+"""Tuning of the position loop: the linearised loop, its margins, the delay of
 the self-sensed stroke and the estimator's feedthrough of the command at f_e / 2.
 
 Small-signal loop at a stroke ``d`` (force domain, the controller's square law makes the
@@ -8,7 +8,7 @@ actuator a unit gain from force command to electrostatic force at the operating 
                k(d): static stiffness of the relaxed membrane, springs and electrostatic
                force at v_eq(d) (negative on the NBS branch, -32 N/m at 3.8 mm);
                k_ve(d) = 2 B d^2 / w^2, B = 2 V mu_v / w^2: the viscoelastic branch of the
-               plant's defaults (issue 12's silicone: mu_v 10 kPa, tau_v 50 ms), stiff at the
+               plant's defaults (the viscoelastic silicone: mu_v 10 kPa, tau_v 50 ms), stiff at the
                loop's frequencies and relaxed in steady state;
     actuator   amplifier pole (1.2 kHz) and the RC pole Rs C(d) of the DEA (v -> v_C);
     delays     actuation 3.5 steps (controller -> amplifier -> plant, the hold), and in the
@@ -30,8 +30,8 @@ at 500 Hz (the former gains: 0.38 at 2.6 mm, 101 V on the command, the rate limi
 of the time); the shipped gains leave 1.38 at 2.6 mm, the worst stroke (1.84 at 3.8 mm,
 2.64 at 5.0 mm).
 
-    python -m deasense.analysis.control_design       # margins of the shipped tuning
-    python -m deasense.analysis.control_design --decompose [--former]
+    python studies/control_design.py       # margins of the shipped tuning
+    python studies/control_design.py --decompose [--former]
                                         # the self-sensing loop's error beside the loops that
                                         # isolate delay, sensing error and noise (decompose)
 """
@@ -45,6 +45,8 @@ import numpy as np
 from ..core.controller import PositionControllerCore
 from ..core.params import resolve
 from ..core.plant import plant as plant_core
+from ..cosim import project as projects
+from ..cosim.experiments import NOISE_FREE
 from .controller_map import equilibrium_voltage
 
 H = 50e-6
@@ -52,8 +54,7 @@ AMPLIFIER_BANDWIDTH = 1200.0    # Hz, the amplifier's default pole
 ACTUATION_DELAY = 3.5 * H       # controller step + amplifier + plant connection + half a hold
 STROKES = (2.6e-3, 3.2e-3, 3.8e-3, 4.4e-3, 5.0e-3)
 FEEDTHROUGH_FREQ = 500.0        # Hz, half the 1 kHz sensing frequency
-REPO = Path(__file__).resolve().parents[3]
-#: the former gains, tuned for the membrane before issue 12 (they limit-cycle at 500 Hz in the
+#: the former gains, tuned for the elastic membrane, before the viscoelastic one (they limit-cycle at 500 Hz in the
 #: self-sensing loop, see the module docstring); the core's defaults and the SSPs are shipped_gains()
 FORMER_GAINS = {"Kp": 120.0, "T_i": 0.05, "Kd": 0.6, "T_f": 2e-3}
 
@@ -62,7 +63,7 @@ def shipped_gains() -> dict:
     """The controller parameters bound by ssp/src/experiments/ClosedLoop.ssv (the gains of both
     closed-loop systems), as core parameter names."""
     from ..cosim.ssp import read_ssv
-    values = read_ssv(REPO / "ssp" / "src" / "experiments" / "ClosedLoop.ssv")
+    values = read_ssv(projects.current().source("experiments/ClosedLoop.ssv"))
     return {k.split(".", 1)[1]: v for k, v in values.items()
             if k.startswith("controller.") and k.split(".", 1)[1] in ("Kp", "T_i", "Kd", "T_f")}
 
@@ -117,9 +118,9 @@ def measured_feedthrough(d: float, freq: float = FEEDTHROUGH_FREQ, ssp_path=None
     reference at ``freq`` on top; at 500 Hz the membrane moves < 0.5 nm/V, so the line in
     d_hat is the feedthrough."""
     from ..cosim.system import run_system
-    path = ssp_path or REPO / "ssp" / "ClosedLoopSensor.ssp"
+    path = ssp_path or projects.current().ssp("ClosedLoopSensor")
     r = run_system(path, stop_time=0.5, parameters={
-        "amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0, "controller.ref_mode": 3,
+        **NOISE_FREE, "controller.ref_mode": 3,
         "controller.d_start": d, "controller.d_end": d + 10e-6, "controller.t_start": 0.3,
         "controller.sine_freq": freq})
     m = r.time > 0.3
@@ -178,7 +179,7 @@ def measured_sensing_delay(freq: float = 20.0, ssp_path=None) -> tuple[float, fl
     stop = round((0.3 + 10.0 / freq) / H) * H
     r = run_system(path, stop_time=stop, parameters={
         "amplifier.sine_freq": freq, "amplifier.v_low": 1100.0, "amplifier.v_high": 1500.0,
-        "amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0})
+        **NOISE_FREE})
     m = r.time >= stop - 10.0 / freq
     t = r.time[m]
 
@@ -204,7 +205,7 @@ def virtual_sensor_run(parameters: dict | None = None, delay_steps: int = 1, sen
     from ..cosim import ssp as sspfile
     from ..cosim.recording import experiment_of, merge_parameters
     from ..cosim.system import core_classes
-    path = ssp_path or REPO / "ssp" / "ClosedLoopSensor.ssp"
+    path = ssp_path or projects.current().ssp("ClosedLoopSensor")
     structure = sspfile.read_ssp(os.fspath(path))
     t0, h, n = experiment_of(structure, None, stop_time, None)
     values = merge_parameters(structure, None, parameters or {})
@@ -250,9 +251,9 @@ def decompose(parameters: dict | None = None, stop_time: float = 2.6, ssp_dir=No
     self-sensing loop.  ``parameters``: ``component.variable`` overrides of both systems."""
     from ..cosim.system import run_system
     from .tracking import TRACKING_FROM, tracking_figures
-    ssp_dir = ssp_dir or REPO / "ssp"
+    ssp_dir = ssp_dir or projects.current().ssp_dir
     out = {}
-    for suffix, extra in (("", {}), ("_quiet", {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0})):
+    for suffix, extra in (("", {}), ("_quiet", {**NOISE_FREE})):
         p = dict(parameters or {}, **extra)
         sensor = run_system(ssp_dir / "ClosedLoopSensor.ssp", stop_time=stop_time, parameters=p)
         own = run_system(ssp_dir / "ClosedLoop.ssp", stop_time=stop_time, parameters=p)
@@ -304,15 +305,3 @@ def report(delay: float | None = None, params: dict | None = None,
                      f"{feedthrough_margin(d, g, FORMER_GAINS):.2f} |")
     return "\n".join(lines)
 
-
-if __name__ == "__main__":
-    import sys
-    if "--decompose" in sys.argv:
-        # python -m deasense.analysis.control_design --decompose [--former]
-        gains = FORMER_GAINS if "--former" in sys.argv else shipped_gains()
-        result = decompose({f"controller.{k}": v for k, v in gains.items()}
-                           | ({"controller.gamma": 0.0} if "--former" in sys.argv else {}))
-        for key, value in result.items():
-            print(f"{key:24s} {value * 1e6:6.1f} um")
-    else:
-        print(report())

@@ -1,4 +1,4 @@
-"""The figure of a closed-loop run (issue 17): reference, true and self-sensed stroke, voltage, error.
+"""The figure of a closed-loop run: reference, true and self-sensed stroke, voltage, error.
 
 Separate from :mod:`deasense.analysis.plots` (the paper's Fig. 11-14 layout); ``deasense run``
 draws it beside the standard figure when the system has a ``controller`` component.

@@ -11,16 +11,14 @@ table holds the actuator gain ``b(d) = dF_el / d(v^2)`` [N/V^2] (the electrostat
 exactly quadratic in ``v`` at fixed ``d``) that turns the controller's force command into a
 voltage, and the two folds (stroke and voltage at the ends of the stable branches).
 
-    python -m deasense.analysis.controller_map          # print the module text
-    python -m deasense.analysis.controller_map --write  # rewrite static_map.py
+    python studies/controller_map.py           # print the module text
+    python studies/controller_map.py --write   # rewrite static_map.py
 
 ``tests/core/test_controller.py`` regenerates the table and requires the shipped module
 to be identical, and checks it against ``quasi_static_sweep`` of the plant.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 
 from ..core.params import resolve
@@ -104,7 +102,7 @@ def module_text() -> str:
     rows = lambda xs: "".join(f"    {x!r},\n" for x in xs)  # noqa: E731
     return f'''"""Static voltage-stroke map of the plant's defaults (generated, do not edit).
 
-Written by ``python -m deasense.analysis.controller_map --write`` from
+Written by ``python studies/controller_map.py --write`` from
 ``deasense.core.plant.plant.static_net_force`` with the plant's default parameters;
 ``tests/core/test_controller.py`` regenerates it and requires this file to be identical.
 
@@ -129,22 +127,3 @@ V_EQ = (
 GAIN = (
 {rows(t["gain"])})
 '''
-
-
-def main(argv=None) -> int:
-    """``python -m deasense.analysis.controller_map [--write]``: check or rewrite the map."""
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--write", action="store_true", help=f"rewrite {TARGET.name}")
-    args = ap.parse_args(argv)
-    text = module_text()
-    if args.write:
-        TARGET.write_text(text)
-        print(f"wrote {TARGET}")
-    else:
-        sys.stdout.write(text)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

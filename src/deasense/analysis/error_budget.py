@@ -1,7 +1,7 @@
-r"""Error budget of the paper configuration and a Cramer-Rao bound for C_hat (issue 16).
+r"""Error budget of the paper configuration against the Cramer-Rao bound of C_hat.
 
-What this module measures (``python -m deasense.analysis.error_budget``; docs/ERROR_BUDGET.md
-gives the numbers and the reading):
+What this module measures (``deasense budget``; the error budget study gives the numbers and
+the reading):
 
 1. **The budget per validation run and source**, by switching the sources on and off in the
    whole chain (cores master, bit-identical to the FMUs; shipped defaults, shipped calibration,
@@ -17,20 +17,8 @@ gives the numbers and the reading):
    and of C_hat (plus the comb) behind beta C of the plant, at the snap-throughs, and the two
    samples of transport of the Jacobi connections.
 3. **The Cramer-Rao bound** for C from N samples of the sampled sensing sine with white
-   Gaussian noise on BOTH channels (errors in variables), C and R_s of the RC series (20)
-   constant over the window, the sensing frequency known, the voltage phasor (amplitude and
-   phase) and the offsets unknown (nuisance parameters):
-
-   .. math::
-
-       \frac{\sigma_{\hat C}}{C} \ge \sqrt{\frac{2}{N}}\,
-       \sqrt{\frac{\sigma_v^2}{|V|^2} + \frac{\sigma_i^2}{|I|^2}}\;\sqrt{1 + (\omega R_s C)^2},
-       \qquad |I| = \frac{|V|\,\omega C}{\sqrt{1 + (\omega R_s C)^2}}
-
-   for N samples spanning whole sensing periods (:func:`crb_closed_form`; the derivation is
-   in docs/ERROR_BUDGET.md; :func:`crb_numeric` inverts the Fisher matrix of the sampled
-   model, also with trend nuisances and for a known voltage waveform).  Through the cone's
-   map d = w sqrt(C/C0 - 1): dd = (w^2 + d^2) / (2 d) dC/C.
+   Gaussian noise on both channels (:mod:`deasense.analysis.cramer_rao`), and through the
+   cone's map the bound of the stroke.
 4. **The paper estimator's efficiency**: the C_hat noise of the Table I estimator at a fixed
    stroke (constant-voltage runs; noise = noisy minus noise-free run, so the creep of the
    membrane does not count) against the bound for the window of the same delay.
@@ -38,7 +26,7 @@ gives the numbers and the reading):
    of the true stroke over the last N samples, averaging or extrapolating by a line or a
    parabola, plus noise at the Cramer-Rao level) for N = 1 .. 20 sensing periods, over whole
    runs and over the snap-throughs alone; beside it the efficient window estimator itself
-   (:func:`sliding_phasor_capacitance`, the least-squares phasors of both channels over the last
+   (:func:`~deasense.analysis.cramer_rao.sliding_phasor_capacitance`, the least-squares phasors of both channels over the last
    N samples with offsets and trends, and the exact cone map: an oracle calibration) on the
    runs' own measured samples.
 
@@ -48,16 +36,20 @@ the calibration residual is the cubic at beta C.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import time
 
 import numpy as np
 
+from ..core.estimator import SelfSensingEstimatorCore
+from ..cosim.experiments import EXPERIMENTS, NOISE_FREE, VALIDATION
+from ..cosim.system import run_system
 from .accuracy import SETTLE_TIME, Errors, self_sensing_error
 from .calibration_fit import calibration_map
-from ..cosim.experiments import EXPERIMENTS, VALIDATION
+from .cramer_rao import (CONE_WIDTH, cone_stroke, crb_closed_form, crb_numeric, current_amplitude,
+                         effective_noise, equivalent_samples, model2_factor,
+                         sliding_phasor_capacitance, stroke_sensitivity, synthetic_rc)
 
 #: Signals every budget run records (every step).
 RECORD = ("plant.d", "plant.C", "plant.Rs", "plant.velocity", "plant.v_dea", "plant.i",
@@ -66,7 +58,7 @@ RECORD = ("plant.d", "plant.C", "plant.Rs", "plant.velocity", "plant.v_dea", "pl
 
 #: Noise switches of the budget runs: name -> amplifier overrides.
 NOISE_CASES = {
-    "none": {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0},
+    "none": dict(NOISE_FREE),
     "current": {"amplifier.v_noise": 0.0},
     "voltage": {"amplifier.i_noise": 0.0},
     "both": {},
@@ -84,183 +76,8 @@ SNAP_VELOCITY = 0.02
 #: Windows of the trade-off, in sensing periods.
 TRADEOFF_PERIODS = (1, 2, 3, 4, 6, 8, 12, 16, 20)
 
-#: The cone's width [m] (plant r_out - r_in, defaults): C(d) = C0 (1 + d^2 / w^2).
-CONE_WIDTH = 5e-3
-
 #: Constant actuation levels [V] of the fixed-stroke runs (bottom, middle, top of the stroke).
 FIXED_LEVELS = (300.0, 1300.0, 2300.0)
-
-
-# ============================================================================ the bound
-def effective_noise(rms, lo, hi, bits):
-    """RMS of white noise plus the uniform quantization error of a ``bits`` ADC on [lo, hi]."""
-    q = (hi - lo) / 2.0 ** bits if bits else 0.0
-    return math.sqrt(rms * rms + q * q / 12.0)
-
-
-def current_amplitude(C, Rs, f_e, amplitude):
-    """|I| [A] of the RC series driven by a sine of ``amplitude`` [V] at ``f_e`` [Hz]."""
-    wrc = 2.0 * np.pi * f_e * Rs * C
-    return amplitude * 2.0 * np.pi * f_e * C / np.sqrt(1.0 + wrc * wrc)
-
-
-def crb_closed_form(C, Rs, f_e, amplitude, v_noise, i_noise, n):
-    """Cramer-Rao bound of the relative std of C and of R_s from ``n`` samples over whole
-    sensing periods: ``(sigma_C / C, sigma_Rs / Rs)``.
-
-    Model: v_k = V0 + Re(V e^{j w t_k}) + n_v,k, i_k = I0 + Re(Y V e^{j w t_k}) + n_i,k with
-    Y = j w C / (1 + j w R_s C), white Gaussian n_v (RMS ``v_noise``) and n_i (``i_noise``),
-    independent; unknown V (amplitude ``amplitude`` [V], any phase), V0, I0, C, R_s.  The
-    phasors' least-squares estimates are sufficient and efficient (variance 2 sigma^2 / n per
-    component); (V, I) -> (V, Y) is one to one, so the bound is the delta method of
-    Y = I / V exactly: the relative error of Y is circular with variance
-    s^2 = 2/n (sigma_v^2/|V|^2 + sigma_i^2/|I|^2) per component, and with Z = 1/Y =
-    R_s - j/(w C): var(dC/C) = (1 + (w R_s C)^2) s^2, var(dR_s) = |Z|^2 s^2.
-    Works elementwise on arrays.
-    """
-    C, Rs = np.asarray(C, dtype=float), np.asarray(Rs, dtype=float)
-    w = 2.0 * np.pi * f_e
-    wrc = w * Rs * C
-    i_amp = current_amplitude(C, Rs, f_e, amplitude)
-    s = np.sqrt(2.0 / n * ((v_noise / amplitude) ** 2 + (i_noise / i_amp) ** 2))
-    rel_c = s * np.sqrt(1.0 + wrc * wrc)
-    z = np.sqrt(Rs * Rs + 1.0 / (w * C) ** 2)
-    return rel_c, z * s / Rs
-
-
-def _rc_means(theta, t, f_e, trend):
-    """Noise-free v, i of the sampled model for parameters theta = (C, Rs, a, b, offsets...)."""
-    C, Rs, a, b = theta[:4]
-    w = 2.0 * np.pi * f_e
-    y = 1j * w * C / (1.0 + 1j * w * Rs * C)
-    ph = (a - 1j * b) * np.exp(1j * w * t)
-    v = ph.real
-    i = (y * ph).real
-    rest = theta[4:]
-    k = trend + 1
-    for p in range(k):
-        v = v + rest[p] * t ** p
-        i = i + rest[k + p] * t ** p
-    return v, i
-
-
-def crb_numeric(C, Rs, f_e, T_s, amplitude, v_noise, i_noise, n, trend=0, known_voltage=False,
-                phase=0.3):
-    """Cramer-Rao bound ``(sigma_C / C, sigma_Rs / Rs)`` by inverting the Fisher matrix of the
-    sampled model (the closed form's model, numerically): ``n`` samples at ``T_s``, nuisance
-    offsets of both channels with polynomial trends up to ``trend`` (0: offsets only), and
-    with ``known_voltage`` the voltage waveform's amplitude, phase and offsets known (then
-    the voltage channel carries no information and only the current's noise counts).
-
-    J = G_v^T G_v / sigma_v^2 + G_i^T G_i / sigma_i^2 (G: derivatives of the channels' means
-    by the parameters, central differences of relative step 1e-6); bound = inv(J).
-    """
-    t = (np.arange(n) - 0.5 * (n - 1)) * T_s
-    a, b = amplitude * math.cos(phase), amplitude * math.sin(phase)
-    theta = np.array([C, Rs, a, b] + [0.0] * (2 * (trend + 1)), dtype=float)
-    # scale of each parameter for the difference step (offsets in V and A, trends per s^p)
-    span = 0.5 * n * T_s
-    scale = np.array([C, Rs, amplitude, amplitude]
-                     + [amplitude / span ** p for p in range(trend + 1)]
-                     + [1e-6 / span ** p for p in range(trend + 1)])
-    cols_v, cols_i = [], []
-    for k in range(theta.size):
-        dk = 1e-6 * scale[k]
-        up, dn = theta.copy(), theta.copy()
-        up[k] += dk
-        dn[k] -= dk
-        vu, iu = _rc_means(up, t, f_e, trend)
-        vd, id_ = _rc_means(dn, t, f_e, trend)
-        cols_v.append((vu - vd) / (2 * dk) * scale[k])
-        cols_i.append((iu - id_) / (2 * dk) * scale[k])
-    gv = np.array(cols_v).T
-    gi = np.array(cols_i).T
-    if known_voltage:
-        # the voltage parameters (a, b and the voltage offsets/trends) are known: drop them
-        keep = [0, 1] + [4 + trend + 1 + p for p in range(trend + 1)]
-        gi = gi[:, keep]
-        fisher = gi.T @ gi / i_noise ** 2
-    else:
-        fisher = gv.T @ gv / v_noise ** 2 + gi.T @ gi / i_noise ** 2
-    cov = np.linalg.inv(fisher)
-    return float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1]))
-
-
-def synthetic_rc(C, Rs, f_e, T_s, amplitude, n, v_noise=0.0, i_noise=0.0, bias=300.0, phase=0.3,
-                 rng=None, start=0):
-    """Samples (v, i) of an RC series at constant C, R_s in the steady state of
-    v = bias + amplitude cos(w t + phase), with white Gaussian noise on both channels
-    (``rng`` a numpy Generator, one draw per channel and sample); sample k at (start + k) T_s."""
-    w = 2.0 * np.pi * f_e
-    t = (start + np.arange(n)) * T_s
-    y = 1j * w * C / (1.0 + 1j * w * Rs * C)
-    ph = amplitude * np.exp(1j * (w * t + phase))
-    v = bias + ph.real
-    i = (y * ph).real
-    if rng is not None:
-        v = v + v_noise * rng.standard_normal(n)
-        i = i + i_noise * rng.standard_normal(n)
-    return v, i
-
-
-def phasor_weights(n, f_e, T_s, trend=0):
-    """Least-squares weights (w_cos, w_sin) of the sensing line over a window of ``n``
-    samples, with nuisance offset and polynomial trend up to ``trend``: the line's phasor of
-    samples x_0 .. x_{n-1} is sum_k (w_cos[k] - j w_sin[k]) x_k, referred to the window's
-    start (the same reference for both channels, so it cancels in I / V)."""
-    k = np.arange(n)
-    w = 2.0 * np.pi * f_e * T_s
-    tc = (k - 0.5 * (n - 1)) / max(n - 1, 1)
-    cols = [np.cos(w * k), np.sin(w * k)] + [tc ** p for p in range(trend + 1)]
-    pinv = np.linalg.pinv(np.array(cols).T)
-    return pinv[0], pinv[1]
-
-
-def capacitance_of_phasors(pv, pi, f_e):
-    """C and R_s of the RC series from the voltage and current phasors (Z = V / I)."""
-    z = pv / pi
-    return -1.0 / (2.0 * np.pi * f_e * z.imag), z.real
-
-
-def window_estimate(v, i, f_e, T_s, trend=0):
-    """The efficient (ML) estimate of C, R_s from one window of samples: least-squares phasors
-    of both channels (with offsets and trends up to ``trend``), then Z = V / I."""
-    wc, ws = phasor_weights(len(v), f_e, T_s, trend)
-    pv = wc @ v - 1j * (ws @ v)
-    pi = wc @ i - 1j * (ws @ i)
-    return capacitance_of_phasors(pv, pi, f_e)
-
-
-def sliding_phasor_capacitance(v, i, n, f_e, T_s, trend=1):
-    """Causal C estimate from the last ``n`` samples at every sample (the window estimate of
-    :func:`window_estimate` slid along the record): element k uses samples k-n+1 .. k; the
-    first n-1 elements are NaN.  Returns (C, R_s)."""
-    wc, ws = phasor_weights(n, f_e, T_s, trend)
-    kern = (wc - 1j * ws)[::-1]
-    pv = np.convolve(np.asarray(v, dtype=float), kern, mode="valid")
-    pi = np.convolve(np.asarray(i, dtype=float), kern, mode="valid")
-    C, R = capacitance_of_phasors(pv, pi, f_e)
-    pad = np.full(n - 1, np.nan)
-    return np.concatenate([pad, C]), np.concatenate([pad, R])
-
-
-def stroke_sensitivity(d, w=CONE_WIDTH):
-    """dd / (dC/C) [m] of the cone C = C0 (1 + d^2/w^2): (w^2 + d^2) / (2 d)."""
-    d = np.asarray(d, dtype=float)
-    return (w * w + d * d) / (2.0 * d)
-
-
-def cone_stroke(C, C0, w=CONE_WIDTH):
-    """The physical map d = w sqrt(C/C0 - 1) (NaN where C < C0)."""
-    x = np.asarray(C, dtype=float) / C0 - 1.0
-    with np.errstate(invalid="ignore"):
-        return w * np.sqrt(np.where(x >= 0.0, x, np.nan))
-
-
-def model2_factor(f_e, T_s):
-    """beta = (w T_s / 2) / tan(w T_s / 2): model 2's C_hat / C on continuous data."""
-    x = math.pi * f_e * T_s
-    return x / math.tan(x)
 
 
 # ============================================================================ runs
@@ -271,7 +88,6 @@ def _paths(ssp_dir, name):
 def run_case(name, noise="both", ssp_dir="ssp", stop_time=None, extra=None):
     """One budget run on the cores master: the experiment's .ssp with the noise switches of
     ``noise`` (a key of :data:`NOISE_CASES`), everything else as shipped."""
-    from ..cosim.system import run_system
     par = dict(NOISE_CASES[noise])
     if extra:
         par.update(extra)
@@ -410,19 +226,11 @@ def fixed_stroke_noise(level, ssp_dir="ssp", stop_time=0.7, settle=0.2, base="Si
             "h": float(rb.meta["step_size"])}
 
 
-def equivalent_samples(rel_std, C, Rs, f_e, amplitude, v_noise, i_noise):
-    """N for which the closed-form bound equals ``rel_std``: the samples an efficient
-    estimator needs for the same noise."""
-    one, _ = crb_closed_form(C, Rs, f_e, amplitude, v_noise, i_noise, 1)
-    return float(one ** 2 / rel_std ** 2)
-
-
 def paper_noise_synthetic(C, Rs, n=40000, seed=7, f_e=1000.0, T_s=50e-6, amplitude=100.0,
                           v_noise=0.3, i_noise=0.2e-6, **params):
     """Relative std of the Table I estimator's C_hat (and C_raw) on synthetic samples of an
     ideal RC at constant C, R_s with white noise on both channels (no ADC): noisy minus
     noise-free output, after 0.1 s of settling."""
-    from ..core.estimator.estimator import SelfSensingEstimatorCore
     rng = np.random.default_rng(seed)
     v0, i0 = synthetic_rc(C, Rs, f_e, T_s, amplitude, n)
     v1 = v0 + v_noise * rng.standard_normal(n)
@@ -449,7 +257,6 @@ def chain_lag(rate=12.0, C0=1.4e-10, Rs=1.3e6, f_e=1000.0, T_s=50e-6, amplitude=
     chain's own lag, no physics); False: the exact RC response to v = bias + sine with a
     time-varying C (solve_ivp), which adds the motional current dC/dt v_C that model (20)
     does not know.  Returns (lag of C_hat, mean lag of C_raw, RMS ripple of C_raw in %)."""
-    from ..core.estimator.estimator import SelfSensingEstimatorCore
     w = 2.0 * np.pi * f_e
     T = 0.03
     tt = np.arange(int(round(T / T_s))) * T_s
@@ -775,133 +582,22 @@ def report(budgets, fixed, synth, trade, model, peaks_paper, lags, tuning, h=50e
     return "\n".join(L)
 
 
-def plot(budgets, trade, model, peaks_paper, fixed, path):
-    """results/budget/budget.png: each run's errors and its peak, the trade-off, the noise floor."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    names = list(budgets)
-    fig, axes = plt.subplots(len(names) + 1, 2, figsize=(13, 3.0 * (len(names) + 1)))
-    for row, name in enumerate(names):
-        rb = budgets[name]
-        ax = axes[row, 0]
-        t = rb.t
-        ax.plot(t, rb.err["both"], lw=0.3, color="0.6", label="(d) both noises")
-        ax.plot(t, rb.err["none"], lw=0.6, color="C0", label="(a) noise-free")
-        ax.plot(t, rb.err["calibration"], lw=0.8, color="C2", label="(e) calibration")
-        _, _, pk, k = figures(rb.err["both"], rb.keep)
-        ax.axvline(t[k], color="C3", lw=0.8, ls=":")
-        ax.set_xlim(t[0] + SETTLE_TIME, t[-1])
-        lim = 1.1 * np.max(np.abs(rb.err["both"][rb.keep]))
-        ax.set_ylim(-lim, lim)
-        ax.set_ylabel("error [% stroke]")
-        ax.set_title(f"{name}: peak {abs(pk):.2f} % at t = {t[k]:.3f} s (dotted)", fontsize=9)
-        if row == 0:
-            ax.legend(fontsize=7, loc="upper right", ncol=3)
-        ax2 = axes[row, 1]
-        lo, hi = t[k] - 0.06, t[k] + 0.06
-        z = (t >= lo) & (t <= hi)
-        ax2.plot(t[z], rb.err["both"][z], lw=0.6, color="0.5", label="(d)")
-        ax2.plot(t[z], rb.err["none"][z], lw=1.0, color="C0", label="(a)")
-        ax2.plot(t[z], rb.err["delay"][z], lw=1.0, color="C1", ls="--", label="(f) pure delay")
-        ax2.plot(t[z], rb.noise_err["both"][z], lw=0.6, color="C3", alpha=0.7, label="noise part (d)-(a)")
-        ax3 = ax2.twinx()
-        ax3.plot(t[z], rb.vel[z] * 1e3, lw=0.8, color="k", alpha=0.4)
-        ax3.set_ylabel("velocity [mm/s]", fontsize=8)
-        ax2.set_title(f"{name}: around the peak (grey line: stroke velocity)", fontsize=9)
-        ax2.set_ylabel("error [% stroke]")
-        if row == 0:
-            ax2.legend(fontsize=7, loc="lower left", ncol=2)
-    ax = axes[-1, 0]
-    for j, name in enumerate(names):
-        T = [p * 20 * budgets[name].h * 1e3 for p in TRADEOFF_PERIODS]
-        ax.plot(T, [abs(trade[name][p][0][2]) for p in TRADEOFF_PERIODS], "o-", color=f"C{j}", label=name)
-        ax.plot(T, [model[name]["average"][p][1] for p in TRADEOFF_PERIODS], "--", color=f"C{j}", alpha=0.7)
-        ax.plot(T, [model[name]["predict"][p][1] for p in TRADEOFF_PERIODS], "-.", color=f"C{j}", alpha=0.7)
-        ax.axhline(0.5 * peaks_paper[name], color=f"C{j}", lw=0.8, ls=":")
-    ax.set_xlabel("window T [ms] (delay ~ T/2 for the average class)")
-    ax.set_ylabel("peak error [% stroke]")
-    ax.set_xlim(0, 12.5)
-    ax.set_ylim(0, 6)
-    ax.set_title("peak vs window: window estimator (o-), CRB model average (--) / predict (-.),"
-                 " target 0.5 x paper (:)", fontsize=8)
-    ax.legend(fontsize=7)
-    ax = axes[-1, 1]
-    dd = np.linspace(2.2e-3, 5.8e-3, 100)
-    rb = budgets[names[0]]
-    # Rs along the stroke: the median over 0.1 mm bins of the run (Rs is hysteretic in d)
-    edges = np.arange(2.2e-3, 5.9e-3, 1e-4)
-    idx = np.digitize(rb.d, edges)
-    cen, med = [], []
-    for b in range(1, edges.size):
-        sel = idx == b
-        if sel.any():
-            cen.append(0.5 * (edges[b - 1] + edges[b]))
-            med.append(np.median(rb.Rs[sel]))
-    Rs_of_d = np.interp(dd, cen, med)
-    C0 = float(np.median(rb.C / (1.0 + (rb.d / CONE_WIDTH) ** 2)))
-    Cd = C0 * (1 + (dd / CONE_WIDTH) ** 2)
-    sv = effective_noise(0.3, -3000.0, 3000.0, 16)
-    si = effective_noise(0.2e-6, -200e-6, 200e-6, 16)
-    n_d = 2.0 * rb.filter_lag + 1.0
-    for n, ls, lab in ((20, "-", "N = 20 (1 ms)"), (n_d, ":", f"N = {n_d:.1f} (the paper's delay)"),
-                       (80, "--", "N = 80 (4 ms)")):
-        rel = crb_closed_form(Cd, Rs_of_d, 1000.0, 100.0, sv, si, n)[0]
-        ax.plot(dd * 1e3, rel * stroke_sensitivity(dd) * 1e6, ls, color="C0", label=f"CRB stroke std, {lab}")
-    ax.plot([f["d"] * 1e3 for f in fixed], [f["rel_hat"] * stroke_sensitivity(f["d"]) * 1e6 for f in fixed],
-            "s", color="C3", label="paper estimator (fixed stroke)")
-    ax.set_xlabel("stroke d [mm]")
-    ax.set_ylabel("std of d_hat [um]")
-    ax.set_ylim(0, None)
-    ax.legend(fontsize=7)
-    ax.set_title("noise floor along the stroke", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _arguments(ap):
-    ap.add_argument("--ssp-dir", default="ssp", help="folder of the packed .ssp files (default ssp/)")
-    ap.add_argument("--out", default=os.path.join("results", "budget"),
-                    help="folder of budget.txt and budget.png (default results/budget/)")
-    ap.add_argument("--stop-time", type=float, default=None,
-                    help="shorten every validation run (default: the full runs)")
-    ap.add_argument("--runs", nargs="*", default=list(VALIDATION), choices=list(VALIDATION),
-                    help="validation runs (default: all four)")
-
-
-def add_parser(sub):
-    """The ``deasense budget`` subcommand (same options as ``python -m``)."""
-    b = sub.add_parser("budget", help="error budget of the paper configuration and the Cramer-Rao "
-                                      "bound of C_hat (docs/ERROR_BUDGET.md); results in <out>/")
-    _arguments(b)
-    b.set_defaults(func=lambda args: run_budget(args) or 0)
-
-
-def main(argv=None):
-    """``python -m deasense.analysis.error_budget``: see :func:`run_budget`."""
-    ap = argparse.ArgumentParser(prog="python -m deasense.analysis.error_budget",
-                                 description="error budget of the paper configuration and the "
-                                             "Cramer-Rao bound of C_hat (issue 16)")
-    _arguments(ap)
-    run_budget(ap.parse_args(argv))
-
-
-def run_budget(a):
-    """Runs everything and writes <out>/budget.txt and <out>/budget.png."""
-    os.makedirs(a.out, exist_ok=True)
+def run_budget(out, ssp_dir="ssp", stop_time=None, runs=VALIDATION, log=None):
+    """Run everything and write ``out/budget.txt``; returns (the report, the arguments of
+    :func:`deasense.analysis.error_budget_plots.plot` but its path)."""
+    os.makedirs(out, exist_ok=True)
     t0 = time.time()
-    log = lambda s: print(s, flush=True)  # noqa: E731
+    log = log or (lambda s: print(s, flush=True))
     log("budget runs (4 noise cases per run):")
     lags = {"quasi-static, Table I": chain_lag(),
             "quasi-static, tau_f = 0 (no prefilter)": chain_lag(tau_f=0.0),
             "quasi-static, no comb (post_filter 0)": chain_lag(post_filter=0),
             "exact RC, motional current, bias 2000 V (snap-up)": chain_lag(quasi_static=False, bias=2000.0),
             "exact RC, motional current, bias 900 V (snap-down)": chain_lag(quasi_static=False, bias=900.0)}
-    budgets = budget_runs(a.runs, a.ssp_dir, a.stop_time, log, lags["quasi-static, Table I"][0])
+    budgets = budget_runs(runs, ssp_dir, stop_time, log, lags["quasi-static, Table I"][0])
     lag = lags["quasi-static, Table I"][0]
     log("fixed-stroke runs:")
-    fixed = [fixed_stroke_noise(level, a.ssp_dir) for level in FIXED_LEVELS]
+    fixed = [fixed_stroke_noise(level, ssp_dir) for level in FIXED_LEVELS]
     mid = fixed[len(fixed) // 2]
     hat, raw = paper_noise_synthetic(mid["C"], mid["Rs"])
     synth = {"C": mid["C"], "Rs": mid["Rs"], "hat": hat, "raw": raw,
@@ -919,13 +615,7 @@ def run_budget(a):
     peaks = {n: abs(figures(rb.err["both"], rb.keep)[2]) for n, rb in budgets.items()}
     tuning = tuning_family(mid["C"], mid["Rs"])
     text = report(budgets, fixed, synth, trade, model, peaks, lags, tuning)
-    text += f"\n\n(python -m deasense.analysis.error_budget, {time.time() - t0:.0f} s)\n"
-    with open(os.path.join(a.out, "budget.txt"), "w") as fh:
+    text += f"\n\n(deasense budget, {time.time() - t0:.0f} s)\n"
+    with open(os.path.join(out, "budget.txt"), "w") as fh:
         fh.write(text)
-    plot(budgets, trade, model, peaks, fixed, os.path.join(a.out, "budget.png"))
-    print(text)
-    print(f"wrote {os.path.join(a.out, 'budget.txt')} and budget.png")
-
-
-if __name__ == "__main__":
-    main()
+    return text, (budgets, trade, model, peaks, fixed)

@@ -246,7 +246,6 @@ def fig3(out, vals, figs):
 
 def fig_amplitude(out, vals, report, figs):
     """Stroke peak-to-peak per voltage cycle against the sweeps' frequency (also into ``report``)."""
-    from .reproduce import sweep_amplitude
     plt = _plt()
     tr = vals["default"]["traces"]
     fig, ax = plt.subplots(figsize=(8, 4.4))
@@ -303,3 +302,23 @@ def all_figures(out, benches, clean, vals, report):
     fig_amplitude(out, vals, report, figs)
     fig_nonideal(out, report, figs)
     return figs
+
+
+def sweep_amplitude(r, f0, f1, duration, cycles=1):
+    """Stroke peak-to-peak per voltage cycle of a linear sweep against its frequency."""
+    t, d = r["t"], r["d"]
+    k = 0.5 * (f1 - f0) / duration
+    phase = t * (f0 + k * np.minimum(t, duration)) + f1 * np.maximum(t - duration, 0)
+    n = np.floor(phase / cycles).astype(int)
+    fr, amp = [], []
+    for c in range(1, n.max()):
+        sel = n == c
+        if sel.sum() < 3:
+            continue
+        tm = t[sel].mean()
+        fr.append(f0 + 2 * k * min(tm, duration))
+        amp.append(float(d[sel].max() - d[sel].min()))
+    return np.array(fr), np.array(amp)
+
+
+# ------------------------------------------------------------------------------ the command

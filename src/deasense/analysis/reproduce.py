@@ -24,14 +24,13 @@ import numpy as np
 
 from . import bench
 from .accuracy import SETTLE_TIME, error_figures
-from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, VALIDATION
+from ..cosim import project as projects
+from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
 
-ROOT = Path(__file__).resolve().parents[3]
-SSP_DIR = ROOT / "ssp"
 STROKE_BINS = np.linspace(0.25e-3, 4.75e-3, 19)   # inside the stage's 0-5 mm
 DECIMATE = 10
 
-#: Non-idealities of the real device (issue 12): name -> (title, parameters during the
+#: Non-idealities of the real device: name -> (title, parameters during the
 #: calibration and the validation runs, parameters of the validation runs only).
 NONIDEAL = {
     "thinning": ("voltage-dependent thinning, C x (1 + 2e-9 v_C^2) (+1.1 % at 2.3 kV)",
@@ -78,7 +77,7 @@ def _dec(x):
 
 def bench_job(fm, fe, periods, stop_time, noise=True):
     """One bench run, reduced to what the report needs (picklable, small)."""
-    pars = {} if noise else {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0}
+    pars = {} if noise else dict(NOISE_FREE)
     t0 = time.perf_counter()
     r = bench.run_bench(fm, fe, periods=periods, stop_time=stop_time, parameters=pars)
     keep = r["keep"]
@@ -140,7 +139,7 @@ def validation_job(key, common, validation_only, stops, with_traces=False):
     from .calibration_fit import fit_calibration
     from ..core.estimator.calibration import polynomial
     t0 = time.perf_counter()
-    cal = run_system(SSP_DIR / "Calibration.ssp", stop_time=stops.get("Calibration"), parameters=common)
+    cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"), parameters=common)
     keep = cal.time >= cal.time[0] + SETTLE_TIME
     fit = fit_calibration(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
     pc = [fit[k] for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")]
@@ -157,7 +156,7 @@ def validation_job(key, common, validation_only, stops, with_traces=False):
         out["fig3_run"] = {"d": _dec(cal["plant.d"][keep]), "C_hat": _dec(cal["estimator.C_hat"][keep]),
                            "C": _dec(cal["plant.C"][keep])}
     for name in VALIDATION:
-        r = run_system(SSP_DIR / f"{name}.ssp", stop_time=stops.get(name), parameters=pars)
+        r = run_system(projects.current().ssp(name), stop_time=stops.get(name), parameters=pars)
         e = error_figures(r)
         out["rows"][name] = {"mean": e.mean, "rms": e.rms, "peak": e.peak, "stroke": e.stroke}
         if with_traces:
@@ -185,25 +184,6 @@ def _windows(r, width=1.0):
     return out
 
 
-def sweep_amplitude(r, f0, f1, duration, cycles=1):
-    """Stroke peak-to-peak per voltage cycle of a linear sweep against its frequency."""
-    t, d = r["t"], r["d"]
-    k = 0.5 * (f1 - f0) / duration
-    phase = t * (f0 + k * np.minimum(t, duration)) + f1 * np.maximum(t - duration, 0)
-    n = np.floor(phase / cycles).astype(int)
-    fr, amp = [], []
-    for c in range(1, n.max()):
-        sel = n == c
-        if sel.sum() < 3:
-            continue
-        tm = t[sel].mean()
-        fr.append(f0 + 2 * k * min(tm, duration))
-        amp.append(float(d[sel].max() - d[sel].min()))
-    return np.array(fr), np.array(amp)
-
-
-# ------------------------------------------------------------------------------ the command
-
 def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
     """Run everything, write ``out/report.md``, ``out/report.json`` and the figures; returns the report.
 
@@ -220,7 +200,7 @@ def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
         bench_specs = [(fm, fe, 2.0 if fm < 2 else 4.0, None) for fm in BENCH_MECHANICAL
                        for fe in BENCH_SENSING]
         stops = {}
-    quiet = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0}
+    quiet = dict(NOISE_FREE)
     val_specs = [("default", {}, {}, stops, True), ("noise_free", quiet, {}, stops, False)]
     for key, (_, common, vonly) in NONIDEAL.items():
         val_specs.append((key, common, vonly, stops, False))

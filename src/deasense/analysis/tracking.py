@@ -1,4 +1,4 @@
-"""Tracking figures of a closed-loop run (issue 17): how well the true stroke follows the reference.
+"""Tracking figures of a closed-loop run: how well the true stroke follows the reference.
 
 The error is ``d_ref - plant.d``, the true stroke against the reference, whatever stroke the
 controller acts on (the self-sensed ``estimator.d_hat`` or ``plant.d``); percentages are of

@@ -1,4 +1,4 @@
-"""The ``deasense`` command line."""
-from .commands import main
+"""The ``deasense`` command line (:mod:`deasense.cli.main`)."""
+from .main import main
 
 __all__ = ["main"]

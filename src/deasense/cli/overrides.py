@@ -36,7 +36,7 @@ def check_ssp(path, ssp_dir: Path) -> Path:
     if path.is_file():
         if not zipfile.is_zipfile(path):
             raise UsageError(f"{path} is not an .ssp archive (a bare .ssd has no FMUs to run; "
-                             "`python build_fmus.py` packs the runs into ssp/)")
+                             "`deasense build` packs the runs into ssp/)")
         return path
     if path.is_dir():
         raise UsageError(f"{path} is a folder; give one of its .ssp files "
@@ -46,7 +46,7 @@ def check_ssp(path, ssp_dir: Path) -> Path:
     shown = os.path.relpath(folder) if folder.is_absolute() else str(folder)
     if not runs:
         raise UsageError(f"{path} does not exist, and {shown}/ holds no .ssp files: build them with "
-                         "`python build_fmus.py`")
+                         "`deasense build` (or give --root DIR)")
     hint = _close(path.stem, runs)
     guess = f"; did you mean {os.path.join(shown, hint[0] + '.ssp')}?" if hint else ""
     raise UsageError(f"{path} does not exist{guess} (the runs in {shown}/: {', '.join(runs)})")

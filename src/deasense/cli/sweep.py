@@ -8,6 +8,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import project
+
 
 def add_parser(sub):
     """Register `deasense sweep` on the CLI's subparsers."""
@@ -46,14 +48,13 @@ def cmd_sweep(args):
     from ..cosim import ssp as sspfile
     from ..cosim.parallel import ClusterError
     from ..cosim.sweep import parse_grid, run_sweep
-    from .commands import SSP_DIR
     from .overrides import UsageError, check_overrides, check_ssp, parse_set
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be at least 1")
     if args.workers is not None and args.scheduler:
         raise UsageError("--workers sizes the local cluster; with --scheduler the cluster's "
                          "workers are used")
-    ssp = check_ssp(args.ssp, SSP_DIR)
+    ssp = check_ssp(args.ssp, project().ssp_dir)
     # fixed values are checked here (type, range); swept ones by each run, so that one
     # refused value is one failed point
     fixed = check_overrides(sspfile.read_ssp(ssp), parse_set(args.set))

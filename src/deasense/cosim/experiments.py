@@ -1,9 +1,9 @@
 """The paper's self-sensing runs (Sec. IV.B, Fig. 11-14, Table IV) as named experiments.
 
-Each experiment is a parameter set ``ssp/src/experiments/<name>.ssv`` (names
-``component.variable``) bound on top of the base system ``ssp/src/DEASelfSensing.ssd``,
+Each experiment is a parameter set ``experiments/<name>.ssv`` of the shipped sources (names
+``component.variable``) bound on top of the base system ``DEASelfSensing.ssd``,
 plus a stop time.  The validation runs also bind the calibration
-``ssp/src/calibration.ssv`` written by ``deasense calibrate``.
+``calibration.ssv`` written by ``deasense calibrate``.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ class Experiment:
     stop_time: float
     calibrated: bool            # binds calibration.ssv (the validation runs)
     paper_errors: tuple | None  # Table IV: mean, RMS, peak error in % of the stroke range
-    ssd: str = "DEASelfSensing"  # the base system ssp/src/<ssd>.ssd
+    ssd: str = "DEASelfSensing"  # the base system <ssd>.ssd of the sources
 
 
 EXPERIMENTS = {
@@ -39,7 +39,7 @@ EXPERIMENTS = {
     )
 }
 
-#: Closed-loop position control (issue 17): the PositionController on the self-sensed stroke
+#: Closed-loop position control: the PositionController on the self-sensed stroke
 #: and, for comparison, on the true stroke; each has its own base SSD (four components).
 CLOSED_LOOP = {
     e.name: e for e in (
@@ -59,6 +59,11 @@ DEFAULT = "Sweep0to2Hz"
 #: Table IV order of the paper.  The 0.5 Hz sine row is a fresh run of the calibration
 #: waveform with another noise seed, evaluated with the calibration fitted on the first.
 VALIDATION = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
+
+#: The measurement noise switched off (the calibration, filters and delays unchanged): what
+#: is left of the self-sensing error is the estimator's systematic part, the calibration map
+#: and the filter delay (the noise-free pass of ``deasense table`` and the studies).
+NOISE_FREE = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0}
 
 #: The sensing bench grid of Sec. IV.A (Tables II, III; Fig. 9, 10): mechanical (stage)
 #: frequencies and sensing frequencies [Hz].

@@ -1,4 +1,4 @@
-"""Pack the .ssp archives from the readable sources under ssp/src (used by build_fmus.py).
+"""Pack the .ssp archives from the SSD/SSV sources (:mod:`deasense.cosim.project`).
 
 For each experiment of :mod:`deasense.experiments` the base SSD gets the
 experiment's stop time and, per component, one inline ParameterBinding holding the
@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import project as projects
 from . import ssp as sspfile
 from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS
 from .ssp import _q
@@ -21,20 +22,16 @@ from .ssp import _q
 DEFAULT_SSP = "DEASelfSensing"
 
 
-def source_dir(ssp_dir: Path) -> Path:
-    """The folder of the SSD sources (ssp/src)."""
-    return Path(ssp_dir) / "src"
-
-
-def experiment_values(name: str, ssp_dir: Path) -> dict:
-    """``{"component.variable": value}`` an experiment binds on top of the base SSD."""
+def experiment_values(name: str, project: projects.Project | None = None) -> dict:
+    """``{"component.variable": value}`` an experiment binds on top of the base SSD: the
+    calibration (validation runs) overlaid with the experiment's own parameter set."""
+    project = project or projects.current()
     exp = SYSTEMS[name]
-    src = source_dir(ssp_dir)
     values = {}
-    calib = src / "calibration.ssv"
+    calib = project.source("calibration.ssv")
     if exp.calibrated and calib.exists():
         values.update(sspfile.read_ssv(calib))
-    values.update(sspfile.read_ssv(src / "experiments" / f"{name}.ssv"))
+    values.update(sspfile.read_ssv(project.source(f"experiments/{name}.ssv")))
     return values
 
 
@@ -43,15 +40,16 @@ def _specs():
     return {ident: {p.name: p for p in cls.PARAMETERS} for ident, cls in core_classes().items()}
 
 
-def compose_ssd(name: str, ssp_dir: Path) -> tuple[bytes, dict]:
+def compose_ssd(name: str, project: projects.Project | None = None) -> tuple[bytes, dict]:
     """The SSD text of experiment ``name`` and the flat parameter set it binds."""
+    project = project or projects.current()
     exp = SYSTEMS[name]
-    base = ET.parse(source_dir(ssp_dir) / f"{exp.ssd}.ssd").getroot()
+    base = ET.parse(project.source(f"{exp.ssd}.ssd")).getroot()
     root = copy.deepcopy(base)
     root.set("name", f"{exp.ssd}_{name}")
     de = root.find(_q("ssd:DefaultExperiment"))
     de.set("stopTime", repr(exp.stop_time))
-    extra = experiment_values(name, ssp_dir)
+    extra = experiment_values(name, project)
     specs = _specs()
     structure = sspfile.parse_ssd(ET.tostring(base))
     flat = {}
@@ -101,9 +99,13 @@ def write_flat_ssv(path: Path, name: str, flat: dict) -> None:
     path.write_bytes(sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)))
 
 
-def pack(name: str, fmu_dir: Path, ssp_dir: Path, archive_name: str | None = None) -> Path:
-    """Compose experiment ``name``'s SSD and pack it with the FMUs it uses into ``ssp_dir/<name>.ssp``."""
-    ssd, flat = compose_ssd(name, ssp_dir)
+def pack(name: str, project: projects.Project | None = None, archive_name: str | None = None) -> Path:
+    """Compose experiment ``name``'s SSD and pack it with the FMUs of ``project.fmu_dir`` it
+    uses into ``project.ssp_dir/<name>.ssp`` (and the flat ``.ssv`` beside it)."""
+    project = project or projects.current()
+    fmu_dir, ssp_dir = project.fmu_dir, project.ssp_dir
+    Path(ssp_dir).mkdir(parents=True, exist_ok=True)
+    ssd, flat = compose_ssd(name, project)
     target = Path(ssp_dir) / f"{archive_name or name}.ssp"
     with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", ssd)
@@ -115,16 +117,19 @@ def pack(name: str, fmu_dir: Path, ssp_dir: Path, archive_name: str | None = Non
     return target
 
 
-def pack_all(fmu_dir: Path, ssp_dir: Path) -> list[Path]:
-    """Pack every experiment's .ssp (and the default DEASelfSensing.ssp), copy ssp/src/best.ssv
-    to ssp/Best.ssv; returns the paths."""
-    out = [pack(name, fmu_dir, ssp_dir) for name in EXPERIMENTS]
-    out.append(pack(DEFAULT, fmu_dir, ssp_dir, archive_name=DEFAULT_SSP))
-    out += [pack(name, fmu_dir, ssp_dir) for name in CLOSED_LOOP]
-    best = source_dir(ssp_dir) / "best.ssv"
+def pack_all(project: projects.Project | None = None) -> list[Path]:
+    """Pack every experiment's .ssp (and the default DEASelfSensing.ssp) into
+    ``project.ssp_dir``, copy the best configuration's ``best.ssv`` to ``Best.ssv``; returns
+    the paths."""
+    project = project or projects.current()
+    ssp_dir = project.ssp_dir
+    out = [pack(name, project) for name in EXPERIMENTS]
+    out.append(pack(DEFAULT, project, archive_name=DEFAULT_SSP))
+    out += [pack(name, project) for name in CLOSED_LOOP]
+    best = project.source("best.ssv")
     if best.exists():
-        # issue 16: the best configuration (estimator.* only, its own calibration), to apply on
-        # top of any validation .ssp; written by `python -m deasense.analysis.best --write`
+        # the best configuration (estimator.* only, with its own calibration) applies on top
+        # of any validation .ssp; `deasense calibrate --config best` writes it
         target = Path(ssp_dir) / "Best.ssv"
         target.write_bytes(best.read_bytes())
         out.append(target)

@@ -243,7 +243,7 @@ class CoSimulation:
         if self.path.endswith(".ssd") or (os.path.isfile(self.path) and
                                           not zipfile.is_zipfile(self.path) and
                                           _looks_like_xml(self.path)):
-            raise ValueError(f"{self.path} is not an .ssp archive (build one with build_fmus.py; "
+            raise ValueError(f"{self.path} is not an .ssp archive (build one with `deasense build`; "
                              "a bare .ssd has no FMUs to run)")
         self.structure = structure = sspfile.read_ssp(self.path)
         self.t0, self.h, self.n = experiment_of(structure, start_time, stop_time, step_size)

@@ -8,7 +8,7 @@ The stock call that reproduces a run of this project::
                         parameter_set=read_ssv("ssp/Sweep0to2Hz.ssv"))
 
 It is needed because ``simulate_ssp`` ignores the SSD's ParameterBindings and
-DefaultExperiment: ``ssp/<name>.ssv`` (written by build_fmus.py) holds the same
+DefaultExperiment: ``ssp/<name>.ssv`` (written by ``deasense build``) holds the same
 values with ``component.variable`` names.  Its rows differ from the project runner's
 only in bookkeeping: row k is labelled with the step's start time ``t_k`` but holds
 the outputs at ``t_k + h``; it steps once past the stop time (accumulated time

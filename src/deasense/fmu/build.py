@@ -10,11 +10,10 @@ FMUs) loads in one process without modules colliding (pythonfmu puts each FMU's
 resources first on sys.path and caches modules by name).  Each FMU is built in its
 own subprocess so that nothing of one build leaks into the next.
 
-    python -m deasense.fmu.build [--fmi 2|3] [--dest DIR] [NAME ...]
+``deasense build`` (:func:`deasense.cosim.build.build_project`) builds the whole table.
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import shutil
 import subprocess
@@ -132,25 +131,3 @@ def build_fmu(name: str, dest: Path, fmi: int = 2) -> Path:
         install_native_binary(target)
     return target
 
-
-def main(argv=None) -> int:
-    """`python -m deasense.fmu.build`: build FMUs of the table for one FMI version."""
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--fmi", type=int, choices=sorted(TOOLS), default=2, help="FMI version")
-    ap.add_argument("--dest", default=None,
-                    help="output folder (default fmus/ for FMI 2, fmus/fmi3/ for FMI 3)")
-    ap.add_argument("names", nargs="*", metavar="NAME",
-                    help=f"FMUs to build (default all: {', '.join(BY_NAME)})")
-    args = ap.parse_args(argv)
-    unknown = [n for n in args.names if n not in BY_NAME]
-    if unknown:
-        ap.error(f"unknown FMU(s) {', '.join(unknown)}; known: {', '.join(BY_NAME)}")
-    dest = Path(args.dest) if args.dest else Path("fmus") / ("fmi3" if args.fmi == 3 else "")
-    for name in args.names or BY_NAME:
-        print(f"built {build_fmu(name, dest, args.fmi)}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Static voltage-stroke map of the plant's defaults (generated, do not edit).
 
-Written by ``python -m deasense.analysis.controller_map --write`` from
+Written by ``python studies/controller_map.py --write`` from
 ``deasense.core.plant.plant.static_net_force`` with the plant's default parameters;
 ``tests/core/test_controller.py`` regenerates it and requires this file to be identical.
 

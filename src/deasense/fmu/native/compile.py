@@ -31,7 +31,7 @@ FALLBACK_WARNING = (
     "WARNING: {fmu}: {reason}; it keeps pythonfmu 0.7.0's binary, which does not load in "
     "hosts without libpython (fmusim, OMSimulator, ...), crashes on percent-encoded resource "
     "paths, reports errors as fmi2Fatal/fmi2Discard and logs nothing with loggingOn=false. "
-    "Install gcc (Debian/Ubuntu: apt install gcc) and run build_fmus.py again.")
+    "Install gcc (Debian/Ubuntu: apt install gcc) and run `deasense build` again.")
 
 
 class CompileError(RuntimeError):

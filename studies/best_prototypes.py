@@ -1,15 +1,16 @@
-"""Offline prototypes of issue 16's estimator options that were measured and NOT shipped
-(docs/BEST.md): they run on recorded measurement signals (numpy), not inside the FMUs.
+#!/usr/bin/env python3
+"""Offline prototypes of the best configuration study's estimator options that were measured
+and not shipped: they run on recorded measurement signals (numpy), not inside the FMUs.
 
 The validation runs are open loop (the estimator feeds nothing back), so the measured
 ``amplifier.v_meas`` / ``amplifier.i_meas`` of one cores run can be given to any estimator
 offline.  Each prototype maps (v, i) to C_hat; the calibration map of the option is fitted
 on the calibration run's C_hat and applied to the validation runs, as for the shipped ones.
 
-    python -m deasense.analysis.best_prototypes      # prints the docs/BEST.md prototype lines
-    python -m deasense.analysis.best_prototypes --adaptive   # the Kalman rate schedules
-    python -m deasense.analysis.best_prototypes --second-step   # the second step's tuning rows
-    python -m deasense.analysis.best_prototypes --bounds     # what bounds the peaks now
+    python studies/best_prototypes.py      # prints the docs/BEST.md prototype lines
+    python studies/best_prototypes.py --adaptive   # the Kalman rate schedules
+    python studies/best_prototypes.py --second-step   # the second step's tuning rows
+    python studies/best_prototypes.py --bounds     # what bounds the peaks now
 
 Prototypes: a longer comb (P sensing periods), delay compensation by the least-squares line
 through the last N comb outputs evaluated ahead of the comb's group delay, and the windowed
@@ -20,9 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.estimator import SelfSensingEstimatorCore
-from .accuracy import self_sensing_error
-from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
+from deasense.analysis.accuracy import self_sensing_error
+from deasense.analysis.calibration_fit import calibration_map, fit_calibration, fit_physics_map
+from deasense.core.estimator import SelfSensingEstimatorCore
+from deasense.cosim import project as projects
+from deasense.cosim.experiments import NOISE_FREE
 
 TS, FE = 50e-6, 1000.0
 RUNS = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
@@ -30,10 +33,9 @@ RUNS = ("Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave")
 
 def record(name, quiet=False):
     """v_meas, i_meas and the stroke of one run (cores master), with or without noise."""
-    from ..cli.commands import SSP_DIR
-    from ..cosim.system import run_system
-    p = {"amplifier.v_noise": 0.0, "amplifier.i_noise": 0.0} if quiet else {}
-    r = run_system(SSP_DIR / f"{name}.ssp", parameters=p,
+    from deasense.cosim.system import run_system
+    p = dict(NOISE_FREE) if quiet else {}
+    r = run_system(projects.current().ssp(name), parameters=p,
                    record=["amplifier.v_meas", "amplifier.i_meas", "plant.d", "plant.C"])
     return {"t": r.time, "v": r["amplifier.v_meas"], "i": r["amplifier.i_meas"], "d": r["plant.d"],
             "C": r["plant.C"]}
@@ -129,7 +131,7 @@ def _held(m, n):
 
 
 def _best_comb(D):
-    from .best import CHARGE_FIRST
+    from best_configuration import CHARGE_FIRST
     kw = {k.split(".", 1)[1]: v for k, v in CHARGE_FIRST.items()
           if k.split(".", 1)[1] not in ("kf_rest_rate", "kf_motion", "kf_motion_tau")}
     return paper_chain(D, **dict(kw, post_filter=1))
@@ -190,7 +192,7 @@ def second_step(data=None):
     estimator parameters, with the shipped core on recorded signals: each point with its own
     physics map fitted on the calibration run; calibration run | Sweep0to10Hz, with the
     measurement noise and without (shipped seeds)."""
-    from .best import CHARGE_FIRST, CONFIG
+    from best_configuration import CHARGE_FIRST, CONFIG
     data = data or {(n, q): record(n, q) for n in ("Calibration", "Sweep0to10Hz")
                     for q in (False, True)}
     lag = {"estimator.cf_comb_lag": 0.8e-3}
@@ -241,7 +243,7 @@ def bounds(data=None):
        calibration run: its std, the comb's autocorrelation at one and five sensing periods,
        and the std of its 25 ms moving average against white noise's."""
     from scipy.signal import lfilter
-    from .best import CONFIG
+    from deasense.analysis.best import CONFIG
     names = ("Calibration", "Sweep0to2Hz", "Sweep0to10Hz")
     data = data or {(n, q): record(n, q) for n in names for q in (False, True)}
     kw = _config_kw(CONFIG)

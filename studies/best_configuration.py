@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""The best configuration study: the historical configurations it went through, the options
+table and the fresh-seed comparison (results in the docs' best configuration study).
+
+    python studies/best_configuration.py --options         # the options table (shipped seeds)
+    python studies/best_configuration.py --compare 301 302  # paper vs best on fresh seeds
+
+The shipped configuration is :data:`deasense.analysis.best.CONFIG`; the ones here are kept
+only to reproduce the study's tables.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from deasense.analysis.accuracy import error_figures
+from deasense.analysis.best import CONFIG, fit_calibration_for, read_best
+from deasense.cosim import project as projects
+from deasense.cosim.experiments import NOISE_FREE, VALIDATION
+from deasense.cosim.system import run_system
+
+#: The RLS chain the historical configurations share after the model: Table I's mu,
+#: prefilter and comb, the high-pass and the Kalman filter.
+_CHAIN = {
+    "estimator.mu": 0.7,
+    "estimator.tau_f": 250e-6,
+    "estimator.f_e": 1000.0,
+    "estimator.tau_hp": 1.59e-3,
+    "estimator.post_filter": 3,
+    "estimator.kf_rate": 241.0,
+    "estimator.kf_lead": 0.8e-3,
+    "estimator.kf_rest_rate": 40.0,
+    "estimator.kf_motion": 3.0,
+    "estimator.kf_motion_tau": 5e-3,
+}
+
+#: The charge fusion as it first landed (b against the post filter's output, the adaptive rate
+#: without a noise floor), kept for the comparison tables and the prototypes.
+CHARGE_FIRST = {
+    "estimator.model": 5,
+    **_CHAIN,
+    "estimator.charge_fusion": 1,
+    "estimator.cf_tau_l": 2.479,
+    "estimator.cf_u0": 600.0,
+    "estimator.cf_anchor_noise": 5e-13,
+    "estimator.cf_motion": 1e-3,
+    "estimator.cf_leak_noise": 1e-4,
+    "estimator.cf_rs_tau": 1e-3,
+    "estimator.cf_notch": 0.9,
+    "estimator.calib_map": 1,
+}
+
+#: The best configuration before the charge fusion (model 2 with the cleaned voltage and the
+#: adaptive Kalman filter), kept for the comparison tables.
+BEFORE_CHARGE = {"estimator.model": 2, **_CHAIN, "estimator.v_clean_tau": 5e-3,
+                 "estimator.calib_map": 1}
+
+
+def compare(seeds, names=None, stop_time=None):
+    """Yield one line per (run, seed): RMS / peak of the paper and the best configuration (% of
+    the stroke range) and the ratios best / paper (cores master)."""
+    ssp_dir = projects.current().ssp_dir
+    best = read_best()
+    for seed in seeds:
+        for name in names or VALIDATION:
+            ssp = ssp_dir / f"{name}.ssp"
+            p = error_figures(run_system(ssp, parameters={"amplifier.seed": seed}, stop_time=stop_time))
+            b = error_figures(run_system(ssp, parameters={**best, "amplifier.seed": seed},
+                                         stop_time=stop_time))
+            yield (f"{name:13s} seed {seed}: paper RMS {p.rms:.3f} peak {abs(p.peak):.3f} | best RMS "
+                   f"{b.rms:.3f} peak {abs(b.peak):.3f} | ratio RMS {b.rms / p.rms:.3f} peak "
+                   f"{abs(b.peak) / abs(p.peak):.3f}")
+
+
+#: The options of the study's comparison table, each a set of estimator parameters on top
+#: of the validation .ssp (the paper's Table I estimator).
+OPTIONS = {
+    "paper (Table I, cubic)": {},
+    "calib_map 1 (physics map)": {"estimator.calib_map": 1},
+    "tau_hp 1.59 ms (100 Hz high-pass), cubic": {"estimator.tau_hp": 1.59e-3},
+    "tau_hp 1.59 ms + physics map": {"estimator.tau_hp": 1.59e-3, "estimator.calib_map": 1},
+    "post_filter 3 (kf_rate 241/s, kf_lead 0.8 ms) + physics map, no high-pass": {
+        "estimator.post_filter": 3, "estimator.kf_rate": 241.0, "estimator.kf_lead": 0.8e-3,
+        "estimator.calib_map": 1},
+    "tau_hp + post_filter 3 + physics map (no v_clean)": {
+        "estimator.tau_hp": 1.59e-3, "estimator.post_filter": 3, "estimator.kf_rate": 241.0,
+        "estimator.kf_lead": 0.8e-3, "estimator.calib_map": 1},
+    "tau_hp + v_clean_tau 5 ms + physics map (comb, no Kalman filter)": {
+        "estimator.tau_hp": 1.59e-3, "estimator.v_clean_tau": 5e-3, "estimator.calib_map": 1},
+    "tau_hp + v_clean_tau + post_filter 3 (fixed rate) + physics map (the best before kf_rest_rate)": {
+        k: v for k, v in BEFORE_CHARGE.items() if k not in ("estimator.kf_rest_rate",
+                                                            "estimator.kf_motion",
+                                                            "estimator.kf_motion_tau")},
+    "tau_hp + v_clean_tau + post_filter 3 with kf_rest_rate 40 + physics map (the best before the charge fusion)": BEFORE_CHARGE,
+    "model 5 + tau_hp + post_filter 3 with kf_rest_rate 40 + physics map (the anchor alone)": {
+        k: v for k, v in CHARGE_FIRST.items() if not k.startswith("estimator.cf_")
+        and k != "estimator.charge_fusion"},
+    "the anchor + charge_fusion 1 + physics map (the charge fusion as it first landed)": CHARGE_FIRST,
+    "... + kf_rest_rate 5, kf_motion_floor 0.8, kf_motion 5 (the anchor's rest rate at rest)": {
+        **CHARGE_FIRST, **{k: CONFIG[k] for k in ("estimator.kf_rest_rate", "estimator.kf_motion",
+                                                  "estimator.kf_motion_floor")}},
+    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F, cf_motion 0 (b against the comb) = best": CONFIG,
+}
+
+
+def options_table(options=None):
+    """Yield one markdown row per option: its own calibration (fitted on the calibration run),
+    then RMS / peak of the four validation runs with their shipped seeds, with and without the
+    measurement noise (the noise-free pass keeps the calibration, as `deasense table` does)."""
+    ssp_dir = projects.current().ssp_dir
+    for label, config in (options or OPTIONS).items():
+        calib, summary = fit_calibration_for(config)
+        params = {**config, **calib}
+        cells = []
+        for extra in ({}, NOISE_FREE):
+            figs = [error_figures(run_system(ssp_dir / f"{n}.ssp", parameters={**params, **extra}))
+                    for n in VALIDATION]
+            cells.append(" ".join(f"{e.rms:.2f}/{abs(e.peak):.2f}" for e in figs))
+        yield f"| {label} | {cells[0]} | {cells[1]} | {summary['rms_um']:.2f} um |"
+
+
+def main(argv=None) -> int:
+    """``python studies/best_configuration.py``: --compare SEEDS, --options."""
+    ap = argparse.ArgumentParser(prog="studies/best_configuration.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--compare", type=int, nargs="+", metavar="SEED",
+                    help="the four validation runs (cores master, full length) with these noise "
+                         "seeds for both configurations: figures and ratios best / paper")
+    ap.add_argument("--options", action="store_true",
+                    help="the study's comparison: each option calibrated on the calibration run, "
+                         "the four validation runs (shipped seeds) with and without noise")
+    args = ap.parse_args(argv)
+    if args.options:
+        print("| option | with noise: RMS/peak per run | no noise | calibration residual RMS |")
+        print("|---|---|---|---|")
+        for line in options_table():
+            print(line, flush=True)
+        return 0
+    if args.compare:
+        for line in compare(args.compare):
+            print(line, flush=True)
+        return 0
+    ap.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
