@@ -47,7 +47,7 @@ def run(core, u, h=H, d_in=0.0, t0=0.0, names=("i", "d", "C", "Rs", "Rl", "v_dea
 def test_declarations_follow_the_interface():
     names = {p.name for p in PARAMETERS}
     assert "drive" in names and "stage_stroke" in names and "stage_freq" in names
-    assert [s.name for s in INPUTS] == ["v", "d_in", "dv"]
+    assert [s.name for s in INPUTS] == ["v", "d_in", "dv", "F_ext"]
     outs = [s.name for s in OUTPUTS]
     for n in ("v_dea", "i", "d", "C", "Rs", "Rl"):
         assert n in outs

@@ -9,13 +9,19 @@ mechanical trajectory inside every step, so the motional current (q dC/dt terms)
 
 Mechanics (lumped, along the out-of-plane stroke d of the inner frame):
 
-    m d'' = F_el - F_mem(d, e_v) - F_lbs(d) - F_nbs(d) - c d',     F_el = 1/2 v_C^2 dC/dd,
+    m d'' = F_el - F_mem(d, e_v) - F_lbs(d) - F_nbs(d) - c d' + F_ext,   F_el = 1/2 v_C^2 dC/dd,
     de_v/dt = (d^2/w^2 - e_v) / tau_v            (viscoelastic internal strain of the film),
     de_r/dt = (d^2/w^2 - e_r) / tau_e            (relaxing strain state of the electrodes' Rs),
 
 see :mod:`deasense.membrane`, :mod:`deasense.springs`, :mod:`deasense.electrodes`.
+``F_ext`` (input, default 0) is the mechanical port: the force a load exerts on the inner
+frame, positive out of plane (towards larger d).  Like ``v`` it is reached at t + h (the
+second half kick takes it, the first one the value of the previous step); it acts on the free
+membrane only (drive 0: drives 1 and 2 impose the stroke).  A load sees the stiffness
+-dF_net/dd of the membrane and the bias springs, which the NBS's negative rate makes
+state-dependent and negative between the folds (docs/studies/actuator_load.md).
 
-Timing (docs/ARCHITECTURE.md): ``step(t, h, v, d_in, dv)`` receives the values the master
+Timing (docs/ARCHITECTURE.md): ``step(t, h, v, d_in, dv, F_ext)`` receives the values the master
 delivered at t.  The terminal voltage goes from the value received at the previous
 communication point to the one received now, so it reaches ``v`` at t + h: the plant adds one
 communication step of latency.  In between it is (parameter ``hold``) 0: a first-order hold
@@ -185,6 +191,9 @@ INPUTS: tuple[Signal, ...] = (
     Signal("d_in", "m", "imposed stroke, used when drive = 2 (first-order hold)", 0.0),
     Signal("dv", "V/s", "slope of the applied voltage at the communication point (amplifier.dv_out; "
            "used when hold = 1)", 0.0),
+    Signal("F_ext", "N", "external force on the moving inner frame, positive out of plane (the "
+           "direction in which d grows; a load pulling the frame back towards the flat membrane "
+           "is negative); drive 0 only; 0: no load (first-order hold, reached at t+h)", 0.0),
 )
 
 OUTPUTS: tuple[Signal, ...] = (
@@ -251,11 +260,13 @@ def check_parameters(p: dict) -> None:
 # ---------------------------------------------------------------------------------------------
 # Static force balance (used by initialize, by the sweep helpers and by the tests)
 
-def static_net_force(p: dict, d: float, v: float, k: dict | None = None) -> float:
+def static_net_force(p: dict, d: float, v: float, k: dict | None = None,
+                     f_ext: float = 0.0) -> float:
     """Net static force along +d at stroke d under the constant terminal voltage v [N].
 
     Relaxed membrane (e_v = e, so no overstress and x = 0 in Re), DC voltage divider
-    v_C = v Rl / (Rs + Rl).  Positive: the membrane is pushed towards larger d.
+    v_C = v Rl / (Rs + Rl), plus the constant external force ``f_ext`` [N] (input F_ext).
+    Positive: the membrane is pushed towards larger d.
     """
     k = k or derived_constants(p)
     w, c0 = k["w"], k["c0"]
@@ -266,12 +277,13 @@ def static_net_force(p: dict, d: float, v: float, k: dict | None = None) -> floa
     return (membrane.electrostatic_force(v_c, d, c0, w)
             - membrane.equilibrium_force(d, p["C10"], p["C20"], k["lam_p"], k["vol"], w)
             - springs.lbs_force(d, p["k_lbs"], p["x_lbs"])
-            - springs.nbs_force(d, p["k_nbs"], p["L_nbs"], p["a_nbs"], p["x_nbs"]))
+            - springs.nbs_force(d, p["k_nbs"], p["L_nbs"], p["a_nbs"], p["x_nbs"]) + f_ext)
 
 
 def static_stroke(p: dict, v: float, d_start: float = 0.0, step: float = 2e-5,
-                  limit: float = 0.2) -> float:
-    """Stable static equilibrium reached quasi-statically from ``d_start`` at voltage v [m].
+                  limit: float = 0.2, f_ext: float = 0.0) -> float:
+    """Stable static equilibrium reached quasi-statically from ``d_start`` at voltage v [m]
+    (and the constant external force ``f_ext`` [N]).
 
     The stroke moves the way the net force pushes it, so from d_start we march (in steps of
     ``step``) in that direction until the net force changes sign, then bisect to machine
@@ -282,7 +294,7 @@ def static_stroke(p: dict, v: float, d_start: float = 0.0, step: float = 2e-5,
     lies within ``limit`` of d_start.
     """
     k = derived_constants(p)
-    f0 = static_net_force(p, d_start, v, k)
+    f0 = static_net_force(p, d_start, v, k, f_ext)
     if f0 == 0.0:
         return d_start
     direction = 1.0 if f0 > 0.0 else -1.0
@@ -290,21 +302,21 @@ def static_stroke(p: dict, v: float, d_start: float = 0.0, step: float = 2e-5,
     n = int(limit / step) + 1
     for _ in range(n):
         b = a + direction * step
-        fb = static_net_force(p, b, v, k)
+        fb = static_net_force(p, b, v, k, f_ext)
         if (fb > 0.0) != (fa > 0.0) or fb == 0.0:
             break
         a, fa = b, fb
     else:
         raise ParameterError(f"no static equilibrium within {limit:g} m of d = {d_start:g} m at "
-                             f"v = {v:g} V: check the bias springs (k_lbs, x_lbs, k_nbs, L_nbs, "
+                             f"v = {v:g} V, F_ext = {f_ext:g} N: check the bias springs (k_lbs, x_lbs, k_nbs, L_nbs, "
                              f"a_nbs, x_nbs)")
     lo, hi = (a, b) if direction > 0 else (b, a)
-    flo = static_net_force(p, lo, v, k)
+    flo = static_net_force(p, lo, v, k, f_ext)
     for _ in range(200):
         mid = 0.5 * (lo + hi)
         if mid == lo or mid == hi:
             break
-        fm = static_net_force(p, mid, v, k)
+        fm = static_net_force(p, mid, v, k, f_ext)
         if (fm > 0.0) == (flo > 0.0):
             lo, flo = mid, fm
         else:
@@ -312,11 +324,11 @@ def static_stroke(p: dict, v: float, d_start: float = 0.0, step: float = 2e-5,
     return 0.5 * (lo + hi)
 
 
-def quasi_static_sweep(p: dict, voltages, d_start: float = 0.0) -> list:
+def quasi_static_sweep(p: dict, voltages, d_start: float = 0.0, f_ext: float = 0.0) -> list:
     """Static strokes along a sequence of voltages, each starting from the previous one."""
     out, d = [], d_start
     for v in voltages:
-        d = static_stroke(p, v, d)
+        d = static_stroke(p, v, d, f_ext=f_ext)
         out.append(d)
     return out
 
@@ -326,7 +338,7 @@ def quasi_static_sweep(p: dict, voltages, d_start: float = 0.0) -> list:
 class DEAPlantCore(CoreBase):
     """Electro-mechanical model of the self-sensing DEA; see the module docstring.
 
-    INPUTS ``v`` [V], ``d_in`` [m]; OUTPUTS are attributes named as in :data:`OUTPUTS`.
+    INPUTS ``v`` [V], ``d_in`` [m], ``dv`` [V/s], ``F_ext`` [N]; OUTPUTS are attributes named as in :data:`OUTPUTS`.
     """
 
     PARAMETERS = PARAMETERS
@@ -424,18 +436,22 @@ class DEAPlantCore(CoreBase):
         return g * (1.0 + self._cv * v_c * v_c)
 
     def initialize(self, t0: float = 0.0, v: float | None = None, d_in: float | None = None,
-                   dv: float | None = None) -> None:
-        """Static equilibrium at t0 for the start value of v (0 V unless ``v`` is given).
+                   dv: float | None = None, F_ext: float | None = None) -> None:
+        """Static equilibrium at t0 for the start values of v and F_ext (0 V, 0 N unless
+        ``v`` / ``F_ext`` are given).
 
         drive 0: the stable equilibrium reached from the flat membrane (:func:`static_stroke`);
         drive 1: the stage position at t0 (= stage_offset); drive 2: the start value of d_in.
         The membrane is relaxed (no overstress), at rest, and q is the DC charge C v Rl/(Rs+Rl),
-        so a run starts without a transient.  ``v`` / ``d_in`` override the inputs' start values.
+        so a run starts without a transient.  ``v`` / ``d_in`` / ``dv`` / ``F_ext`` override the
+        inputs' start values.
         """
         v = INPUTS[0].start if v is None else float(v)
         d_in = INPUTS[1].start if d_in is None else float(d_in)
         dv = INPUTS[2].start if dv is None else float(dv)
+        f_ext = INPUTS[3].start if F_ext is None else float(F_ext)
         check_finite("dv", dv, t0)
+        check_finite("F_ext", f_ext, t0)
         if not math.isfinite(t0):
             raise StepError(f"initial time t0 = {t0!r} is not finite")
         check_finite("v", v, t0)
@@ -444,7 +460,7 @@ class DEAPlantCore(CoreBase):
         self._t0 = float(t0)
         drive = self._drive
         if drive == 0:
-            d = static_stroke(p, v, 0.0)
+            d = static_stroke(p, v, 0.0, f_ext=f_ext)
         elif drive == 1:
             d = self.stage_position(t0)[0]
         else:
@@ -470,10 +486,11 @@ class DEAPlantCore(CoreBase):
         self._e_in = self._e_rs = self._e_rl = self._e_conv = 0.0
         self._set_outputs_static(v, d, vel, ev, q)
         if drive == 0:
-            self._acc = (self.F_el - self.F_mem + self.F_bias) / p["mass"]
+            self._acc = (self.F_el - self.F_mem + self.F_bias + f_ext) / p["mass"]
         self._initialized = True
 
-    def step(self, t: float, h: float, v: float, d_in: float = 0.0, dv: float = 0.0) -> None:
+    def step(self, t: float, h: float, v: float, d_in: float = 0.0, dv: float = 0.0,
+             F_ext: float = 0.0) -> None:
         """Advance from t to t + h with the inputs received at t (see the module docstring)."""
         # Validation first, all before any state is touched.  The cheap inline tests keep the
         # good path fast; the shared helpers raise the project's messages.
@@ -485,6 +502,8 @@ class DEAPlantCore(CoreBase):
             check_finite("d_in", d_in, t)
         if dv - dv != 0.0:
             check_finite("dv", dv, t)
+        if F_ext - F_ext != 0.0:
+            check_finite("F_ext", F_ext, t)
         if not self._initialized:
             raise StepError("step() called before initialize()")
         tc = self._t
@@ -590,6 +609,8 @@ class DEAPlantCore(CoreBase):
         if drive == 0:
             # second kick; the damping force is taken at t + h implicitly (solved for vel1).
             f_net = f_el - f_mem + f_bias
+            if F_ext:  # skipped at 0 so that the unloaded numbers stay bit for bit (a -0.0 sum)
+                f_net += F_ext
             vel1 = (velh + hm * f_net) * idamp
             acc1 = (f_net - cdamp * vel1) * im_
         else:
