@@ -10,9 +10,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "fmus"
 SSP_DIR = ROOT / "ssp"
-FMU_NAMES = ("DEAPlant", "Amplifier", "SelfSensingEstimator", "PositionController")
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from deasense.fmu.table import FMUS  # noqa: E402
+
+FMU_NAMES = tuple(spec.name for spec in FMUS)
 
 
 def _stale() -> bool:

@@ -20,7 +20,7 @@ def _package_files(path, package):
 def test_fmi2_fmu_lists_only_its_runtime_modules(built, spec):
     files = _package_files(built["fmus"][spec.name], package_name(spec.name))
     assert files == sorted(p.as_posix() for p in runtime_files(spec))
-    others = {s.core for s in FMUS} - {spec.core}
+    others = {s.core for s in FMUS} - set(spec.cores)
     for f in files:
         top = f.split("/")[0]
         assert top in ("__init__.py", "core", "fmu"), f

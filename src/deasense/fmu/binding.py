@@ -71,7 +71,12 @@ class CoreBinding:
             desc = p.description
             if p.choices:
                 desc += " (" + "; ".join(f"{k}: {v}" for k, v in p.choices.items()) + ")"
-            self.register_variable(parameter(p, desc))
+            var = parameter(p, desc)
+            if "." in p.name:
+                # a part's parameter (plant.C10): one attribute of that name, not an attribute path
+                var.getter = lambda name=p.name: getattr(self, name)
+                var.setter = lambda value, name=p.name: setattr(self, name, value)
+            self.register_variable(var)
         for s in core.INPUTS:
             self._specs[s.name] = s
             self.register_variable(input_(s))

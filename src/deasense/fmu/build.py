@@ -1,7 +1,8 @@
 """Building the FMUs with pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) from the table.
 
 Each FMU carries only what runs in it (:func:`runtime_files`): the package root,
-:mod:`deasense.core`'s shared modules and the folder of its own core, the table,
+:mod:`deasense.core`'s shared modules and the folders of its own core and of its
+parts' cores (``FMUSpec.parts``: the actuator carries the plant, amplifier and estimator), the table,
 units and :mod:`.binding`, and the adapter of its FMI version.  They are copied
 into a private package whose name holds the FMU, the FMI version and the project
 version (``_deasense_<fmu>_<version>``, ``_deasense3_<fmu>_<version>``), with an
@@ -85,7 +86,8 @@ def runtime_files(spec: FMUSpec, fmi: int = 2) -> list[Path]:
            Path("core/params.py"), Path("fmu/__init__.py"), Path("fmu/table.py"),
            Path("fmu/units.py"), Path("fmu/binding.py"), Path(adapter, "__init__.py"),
            Path(adapter, "adapter.py")]
-    rel += sorted(p.relative_to(PACKAGE) for p in (PACKAGE / "core" / spec.core).glob("*.py"))
+    for core in spec.cores:  # its own core's folder, then those of its parts
+        rel += sorted(p.relative_to(PACKAGE) for p in (PACKAGE / "core" / core).glob("*.py"))
     return rel
 
 

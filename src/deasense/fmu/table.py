@@ -1,4 +1,5 @@
-"""The one table of the project's FMUs: model identifier, SSD component, core, description.
+"""The one table of the project's FMUs: model identifier, SSD component, core, description
+and, for an FMU made of other FMUs' cores, its parts.
 
 Everything that lists the FMUs (the builder, the entry modules generated into each FMU,
 the in-process system, the SSP packaging, the CLI, the calibration fingerprint) reads
@@ -21,11 +22,15 @@ class FMUSpec:
     component : str
         the component's name in the project's SSD files (``../shared/INTERFACE.md``).
     core : str
-        the core's folder under :mod:`deasense.core` (the only core the FMU carries).
+        the core's folder under :mod:`deasense.core` (with those of ``parts``, the cores the
+        FMU carries).
     core_class : str
         the core class exported by that folder.
     description : str
         the model description's ``description`` attribute.
+    parts : tuple of str
+        components of this table whose cores run inside this FMU's core (the self-sensing
+        actuator holds the plant, amplifier and estimator); empty for an FMU of one core.
     """
 
     name: str
@@ -33,6 +38,12 @@ class FMUSpec:
     core: str
     core_class: str
     description: str
+    parts: tuple[str, ...] = ()
+
+    @property
+    def cores(self) -> tuple[str, ...]:
+        """The core folders the FMU carries: its own, then those of its parts."""
+        return (self.core,) + tuple(BY_COMPONENT[c].core for c in self.parts)
 
     def load_core(self, package: str | None = None):
         """The core class, imported from ``<package>.core.<core>`` (default: this package)."""
@@ -56,6 +67,18 @@ FMUS: tuple[FMUSpec, ...] = (
             "Sensorless closed-loop position control of the DEA on the self-sensed stroke: "
             "reference profiles, feedforward of the plant's static voltage-stroke map, PID "
             "with filtered derivative, anti-windup and rate limit against the amplifier's range."),
+    FMUSpec("SelfSensingActuator", "actuator", "actuator", "SelfSensingActuatorCore",
+            "The self-sensing DEA as one drop-in actuator: the DEAPlant, Amplifier and "
+            "SelfSensingEstimator cores coupled as in ssp/DEASelfSensing.ssd, stepped at the "
+            "inner step h_int (50 us) within any communication step that is a whole multiple of "
+            "it; every parameter of the three under its SSP name (plant.C10, amplifier.waveform, "
+            "estimator.mu, ...); inputs v_ref (actuation command) and F_ext (mechanical port: "
+            "external force on the inner frame, positive out of plane).",
+            parts=("amplifier", "plant", "estimator")),
+    FMUSpec("SpringLoad", "load", "load", "SpringLoadCore",
+            "Mechanical load on the actuator's port: preload, linear spring and viscous damper "
+            "acting on the stroke; output F, the force on the actuator, positive out of plane "
+            "(connect it to F_ext)."),
 )
 
 #: modelIdentifier -> FMUSpec
