@@ -14,11 +14,22 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from ..fmu.table import BY_NAME
 from . import ssp as sspfile
-from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS
+from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS, Experiment
 from .ssp import _q
 
 DEFAULT_SSP = "DEASelfSensing"
+
+#: Systems around the one-FMU self-sensing actuator (its own base SSD).  The calibration's
+#: estimator.* parameters go to the component whose FMU holds the estimator (compose_ssd).
+ACTUATOR = {
+    e.name: e for e in (
+        Experiment("ActuatorWithLoad", "Self-sensing actuator against a spring load with a load step",
+                   "docs/studies/actuator_load.md", 10.0, True, None, ssd="ActuatorWithLoad"),
+    )
+}
+_SYSTEMS = {**SYSTEMS, **ACTUATOR}
 
 
 def source_dir(ssp_dir: Path) -> Path:
@@ -28,7 +39,7 @@ def source_dir(ssp_dir: Path) -> Path:
 
 def experiment_values(name: str, ssp_dir: Path) -> dict:
     """``{"component.variable": value}`` an experiment binds on top of the base SSD."""
-    exp = SYSTEMS[name]
+    exp = _SYSTEMS[name]
     src = source_dir(ssp_dir)
     values = {}
     calib = src / "calibration.ssv"
@@ -45,7 +56,7 @@ def _specs():
 
 def compose_ssd(name: str, ssp_dir: Path) -> tuple[bytes, dict]:
     """The SSD text of experiment ``name`` and the flat parameter set it binds."""
-    exp = SYSTEMS[name]
+    exp = _SYSTEMS[name]
     base = ET.parse(source_dir(ssp_dir) / f"{exp.ssd}.ssd").getroot()
     root = copy.deepcopy(base)
     root.set("name", f"{exp.ssd}_{name}")
@@ -60,10 +71,13 @@ def compose_ssd(name: str, ssp_dir: Path) -> tuple[bytes, dict]:
         cname = comp.get("name")
         ident = Path(comp.get("source")).stem
         values = dict(structure.components[cname].parameters)
+        parts = BY_NAME[ident].parts if ident in BY_NAME else ()
         for full, v in extra.items():
             c, _, var = full.partition(".")
             if c == cname:
                 values[var] = v
+            elif c in parts and c not in structure.components:
+                values[full] = v  # a part's parameter (estimator.calib_a0) on the FMU holding it
         unknown = [v for v in values if v not in specs[ident]]
         if unknown:
             raise ValueError(f"experiment {name}: {cname} has no parameter(s) {unknown}")
@@ -121,6 +135,7 @@ def pack_all(fmu_dir: Path, ssp_dir: Path) -> list[Path]:
     out = [pack(name, fmu_dir, ssp_dir) for name in EXPERIMENTS]
     out.append(pack(DEFAULT, fmu_dir, ssp_dir, archive_name=DEFAULT_SSP))
     out += [pack(name, fmu_dir, ssp_dir) for name in CLOSED_LOOP]
+    out += [pack(name, fmu_dir, ssp_dir) for name in ACTUATOR]
     best = source_dir(ssp_dir) / "best.ssv"
     if best.exists():
         # issue 16: the best configuration (estimator.* only, its own calibration), to apply on
