@@ -153,6 +153,9 @@ def test_crafted_archive_is_refused_cleanly(built, sandbox, kind, master):
 def test_the_shipped_archives_pass_the_rules(built):
     for p in sorted(built["ssp"].glob("*.ssp")):
         s = sspfile.read_ssp(p)
+        if "actuator" in s.components:  # the three cores inside one FMU, against a load
+            assert set(s.components) == {"actuator", "load"}
+            continue
         assert {"amplifier", "plant", "estimator"} <= set(s.components) <= \
             {"amplifier", "plant", "estimator", "controller"}
 

@@ -15,7 +15,8 @@ def plant_inputs(k):
     t = k * H
     return {"v": 300.0 + 1500.0 * min(t / 0.01, 1.0) + 100.0 * math.sin(2 * math.pi * 1000 * t),
             "d_in": 0.0,
-            "dv": (1500.0 / 0.01 if t < 0.01 else 0.0) + 2e5 * math.pi * math.cos(2 * math.pi * 1000 * t)}
+            "dv": (1500.0 / 0.01 if t < 0.01 else 0.0) + 2e5 * math.pi * math.cos(2 * math.pi * 1000 * t),
+            "F_ext": 0.01 if t >= 0.005 else 0.0}  # a force step on the mechanical port
 
 
 def amplifier_inputs(k):

@@ -69,7 +69,7 @@ FMUS: tuple[FMUSpec, ...] = (
             "with filtered derivative, anti-windup and rate limit against the amplifier's range."),
     FMUSpec("SelfSensingActuator", "actuator", "actuator", "SelfSensingActuatorCore",
             "The self-sensing DEA as one drop-in actuator: the DEAPlant, Amplifier and "
-            "SelfSensingEstimator cores coupled as in ssp/DEASelfSensing.ssd, stepped at the "
+            "SelfSensingEstimator cores coupled as in ssp/DEASelfSensing.ssp, stepped at the "
             "inner step h_int (50 us) within any communication step that is a whole multiple of "
             "it; every parameter of the three under its SSP name (plant.C10, amplifier.waveform, "
             "estimator.mu, ...); inputs v_ref (actuation command) and F_ext (mechanical port: "

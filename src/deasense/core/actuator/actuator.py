@@ -2,7 +2,7 @@
 
 What a machine model needs from the self-sensing DEA is one block at its own communication
 step (1 ms or slower) with a command in, a mechanical port and the self-sensed stroke out.
-This core holds the three cores of ``ssp/DEASelfSensing.ssd`` (:class:`AmplifierCore`,
+This core holds the three cores of ``ssp/src/DEASelfSensing.ssd`` (:class:`AmplifierCore`,
 :class:`DEAPlantCore`, :class:`SelfSensingEstimatorCore`) and steps them at the inner step
 ``h_int`` (50 us, the estimator's sampling period) exactly as the cores master
 (:func:`deasense.cosim.system.run_system`) steps that SSD: the same connections
@@ -52,7 +52,7 @@ from ..plant import DEAPlantCore
 
 _INF = float("inf")
 
-#: The cores inside, under their component names of ssp/DEASelfSensing.ssd, in its order
+#: The cores inside, under their component names of ssp/src/DEASelfSensing.ssd, in its order
 #: (the table of FMUs lists the same components as the actuator's parts; a test checks it).
 PARTS: tuple[tuple[str, type], ...] = (
     ("amplifier", AmplifierCore),
@@ -81,7 +81,7 @@ def _part_outputs() -> tuple[Signal, ...]:
 
 PARAMETERS: tuple[Param, ...] = (
     Param("h_int", H_INT, "s", "inner step: the amplifier, plant and estimator are stepped at it, "
-          "coupled as in ssp/DEASelfSensing.ssd; the communication step must be a whole multiple "
+          "coupled as in ssp/DEASelfSensing.ssp; the communication step must be a whole multiple "
           "of it and estimator.T_s must equal it", 1e-7, 0.1),
 ) + _part_parameters()
 
