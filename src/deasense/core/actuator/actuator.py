@@ -47,7 +47,8 @@ from operator import attrgetter
 from ..amplifier import AmplifierCore
 from ..errors import ParameterError, StepError
 from ..estimator import SelfSensingEstimatorCore
-from ..params import CoreBase, Param, Signal, check_finite, check_step, resolve, time_tolerance
+from ..params import (TIME_TOL_STEP, CoreBase, Param, Signal, check_finite, check_step, resolve,
+                      time_tolerance)
 from ..plant import DEAPlantCore
 
 _INF = float("inf")
@@ -112,7 +113,7 @@ class SelfSensingActuatorCore(CoreBase):
             if var:
                 split[comp][var] = value
         ts = split["estimator"]["T_s"]
-        if abs(ts - hi) > 1e-9 * hi:
+        if abs(ts - hi) > TIME_TOL_STEP * hi:  # the estimator's own rule for its step
             raise ParameterError(f"parameter estimator.T_s = {ts:.9g} s differs from h_int = "
                                  f"{hi:.9g} s: the estimator samples at the inner step")
         if split["plant"]["drive"] == 2:
@@ -161,7 +162,7 @@ class SelfSensingActuatorCore(CoreBase):
         if not self._initialized:
             raise StepError("step() called before initialize()")
         m = int(h / hi + 0.5)
-        if m < 1 or abs(m * hi - h) > 1e-6 * hi:
+        if m < 1 or abs(m * hi - h) > TIME_TOL_STEP * hi:
             raise StepError(f"communication step h = {h:.9g} s at t = {t:.9g} s is not a whole "
                             f"multiple of the inner step h_int = {hi:.9g} s; use a multiple "
                             f"(e.g. {max(m, 1) * hi:.9g} s)")
