@@ -322,7 +322,9 @@ def test_instances_do_not_grow_sys_path_or_duplicate_modules(fmus, folder):
             assert h.init() == OK
             hosts.append(h)
         assert sys.path == before
-        entries = [m for m in sys.modules if m.startswith("_deasense_") and m.endswith("_entry")]
+        # (other FMUs of the table, loaded by earlier tests in this process, do not count)
+        entries = [m for m in sys.modules if m.startswith("_deasense_") and m.endswith("_entry")
+                   and any(f"_{n.lower()}_" in m for n in NAMES)]
         assert len(entries) == len(set(entries)) == len(NAMES)
     finally:
         for h in hosts:

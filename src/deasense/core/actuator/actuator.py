@@ -98,7 +98,8 @@ OUTPUTS: tuple[Signal, ...] = _part_outputs()
 
 
 class SelfSensingActuatorCore(CoreBase):
-    """Amplifier, plant and estimator cores stepped at ``h_int`` inside one core (module docstring)."""
+    """Amplifier, plant and estimator cores stepped at ``h_int`` inside one core (see the module
+    docstring)."""
 
     PARAMETERS = PARAMETERS
     INPUTS = INPUTS

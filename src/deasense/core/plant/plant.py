@@ -308,8 +308,8 @@ def static_stroke(p: dict, v: float, d_start: float = 0.0, step: float = 2e-5,
         a, fa = b, fb
     else:
         raise ParameterError(f"no static equilibrium within {limit:g} m of d = {d_start:g} m at "
-                             f"v = {v:g} V, F_ext = {f_ext:g} N: check the bias springs (k_lbs, x_lbs, k_nbs, L_nbs, "
-                             f"a_nbs, x_nbs)")
+                             f"v = {v:g} V, F_ext = {f_ext:g} N: check the bias springs (k_lbs, "
+                             f"x_lbs, k_nbs, L_nbs, a_nbs, x_nbs)")
     lo, hi = (a, b) if direction > 0 else (b, a)
     flo = static_net_force(p, lo, v, k, f_ext)
     for _ in range(200):
@@ -338,7 +338,8 @@ def quasi_static_sweep(p: dict, voltages, d_start: float = 0.0, f_ext: float = 0
 class DEAPlantCore(CoreBase):
     """Electro-mechanical model of the self-sensing DEA; see the module docstring.
 
-    INPUTS ``v`` [V], ``d_in`` [m], ``dv`` [V/s], ``F_ext`` [N]; OUTPUTS are attributes named as in :data:`OUTPUTS`.
+    INPUTS ``v`` [V], ``d_in`` [m], ``dv`` [V/s], ``F_ext`` [N]; OUTPUTS are attributes named as
+    in :data:`OUTPUTS`.
     """
 
     PARAMETERS = PARAMETERS
