@@ -230,3 +230,52 @@ def test_the_spring_load_fmu_computes_the_force_as_its_core(fmus, key):
         core.step(k * H, H, rows["d"][k], rows["velocity"][k])
         expected.append(core.F)
     np.testing.assert_allclose(res["F"], expected, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("bad", [{"F_ext": float("nan")}, {"v_ref": float("inf")}, {"step": 0.00123}])
+def test_fmi3_refuses_a_non_finite_input_or_a_bad_step_with_an_error_message(fmus, bad):
+    """FMI 3: the step is refused (fmi3Discard from pythonfmu3's binary, fmi3Error from a
+    native one) with an error-category message, and nothing changed: the host may go on."""
+    fmi3 = pytest.importorskip("fmpy.fmi3")
+    from fmpy import extract
+    from fmpy.fmi1 import FMICallException
+    if not fmus["fmi3"].exists():
+        pytest.skip("FMI 3 builds not present (build_fmus.py --no-fmi3)")
+    md = read_model_description(str(fmus["fmi3"]))
+    vr = {v.name: v for v in md.modelVariables}
+    messages = []
+
+    def log(env, status, category, message):
+        messages.append((status, message.decode()))
+
+    unzipped = extract(str(fmus["fmi3"]))
+    fmu = fmi3.FMU3Slave(guid=md.guid, unzipDirectory=unzipped,
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName="inst")
+    fmu.instantiate(loggingOn=True, logMessage=log)
+    try:
+        for name, value in run_values().items():
+            if vr[name].type == "Int32":
+                fmu.setInt32([vr[name].valueReference], [int(value)])
+            else:
+                fmu.setFloat64([vr[name].valueReference], [float(value)])
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        outs = [vr[n].valueReference for n in OUTPUTS]
+        for k in range(5):
+            fmu.doStep(k * H, H)
+        before = fmu.getFloat64(outs)
+        h = bad.pop("step", H)
+        for name, value in bad.items():
+            fmu.setFloat64([vr[name].valueReference], [value])
+        with pytest.raises(FMICallException) as exc:
+            fmu.doStep(5 * H, h)
+        assert exc.value.status in (DISCARD, ERROR)
+        expected = f"input {next(iter(bad))} = " if bad else "h_int = 5e-05 s"
+        assert any(s == ERROR and expected in m for s, m in messages), messages
+        assert fmu.getFloat64(outs) == before
+        for name in bad:
+            fmu.setFloat64([vr[name].valueReference], [0.0])
+        fmu.doStep(5 * H, H)  # corrected, the step goes on
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
