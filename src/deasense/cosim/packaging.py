@@ -15,18 +15,29 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from . import project as projects
+from ..fmu.table import BY_NAME
 from . import ssp as sspfile
-from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS
+from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS, Experiment
 from .ssp import _q
 
 DEFAULT_SSP = "DEASelfSensing"
+
+#: Systems around the one-FMU self-sensing actuator (its own base SSD).  The calibration's
+#: estimator.* parameters go to the component whose FMU holds the estimator (compose_ssd).
+ACTUATOR = {
+    e.name: e for e in (
+        Experiment("ActuatorWithLoad", "Self-sensing actuator against a spring load with a load step",
+                   "docs/studies/actuator_load.md", 10.0, True, None, ssd="ActuatorWithLoad"),
+    )
+}
+_SYSTEMS = {**SYSTEMS, **ACTUATOR}
 
 
 def experiment_values(name: str, project: projects.Project | None = None) -> dict:
     """``{"component.variable": value}`` an experiment binds on top of the base SSD: the
     calibration (validation runs) overlaid with the experiment's own parameter set."""
     project = project or projects.current()
-    exp = SYSTEMS[name]
+    exp = _SYSTEMS[name]
     values = {}
     calib = project.source("calibration.ssv")
     if exp.calibrated and calib.exists():
@@ -43,7 +54,7 @@ def _specs():
 def compose_ssd(name: str, project: projects.Project | None = None) -> tuple[bytes, dict]:
     """The SSD text of experiment ``name`` and the flat parameter set it binds."""
     project = project or projects.current()
-    exp = SYSTEMS[name]
+    exp = _SYSTEMS[name]
     base = ET.parse(project.source(f"{exp.ssd}.ssd")).getroot()
     root = copy.deepcopy(base)
     root.set("name", f"{exp.ssd}_{name}")
@@ -58,10 +69,13 @@ def compose_ssd(name: str, project: projects.Project | None = None) -> tuple[byt
         cname = comp.get("name")
         ident = Path(comp.get("source")).stem
         values = dict(structure.components[cname].parameters)
+        parts = BY_NAME[ident].parts if ident in BY_NAME else ()
         for full, v in extra.items():
             c, _, var = full.partition(".")
             if c == cname:
                 values[var] = v
+            elif c in parts and c not in structure.components:
+                values[full] = v  # a part's parameter (estimator.calib_a0) on the FMU holding it
         unknown = [v for v in values if v not in specs[ident]]
         if unknown:
             raise ValueError(f"experiment {name}: {cname} has no parameter(s) {unknown}")
@@ -126,6 +140,7 @@ def pack_all(project: projects.Project | None = None) -> list[Path]:
     out = [pack(name, project) for name in EXPERIMENTS]
     out.append(pack(DEFAULT, project, archive_name=DEFAULT_SSP))
     out += [pack(name, project) for name in CLOSED_LOOP]
+    out += [pack(name, project) for name in ACTUATOR]
     best = project.source("best.ssv")
     if best.exists():
         # the best configuration (estimator.* only, with its own calibration) applies on top
