@@ -45,6 +45,15 @@ def decimation(interval, step_size) -> int:
     return k
 
 
+def default_decimation(step_size) -> int:
+    """Rows to advance per saved row by default: :data:`OUTPUT_INTERVAL` in steps where it is a
+    whole number of them, else every step (a system at a 1 ms step keeps all its rows)."""
+    k = int(round(OUTPUT_INTERVAL / step_size))
+    if k >= 1 and abs(k * step_size - OUTPUT_INTERVAL) <= 1e-6 * OUTPUT_INTERVAL:
+        return k
+    return 1
+
+
 def thinned(result, every: int):
     """The rows of a Result at every ``every``-th communication point (t0, t0 + every h, ...;
     the stock master's rows start at t0 + h, so its first kept row is t0 + every h), with the

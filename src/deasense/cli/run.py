@@ -11,7 +11,7 @@ from pathlib import Path
 from ..analysis.accuracy import (LATE_FRACTION, SETTLE_TIME, SMALL_STROKE, error_figures,
                                  late_error_figures)
 from ..analysis.control_plots import plot_closed_loop
-from ..analysis.layout import (OUTPUT_INTERVAL, RUNS_DIR, decimation, fresh_folder, run_name,
+from ..analysis.layout import (RUNS_DIR, decimation, default_decimation, fresh_folder, run_name,
                                safe_name, save_result, size_text)
 from ..analysis.plots import plot_run
 from ..analysis.tracking import TRACKING_FROM, is_closed_loop, tracking_figures
@@ -134,7 +134,8 @@ def cmd_run(args):
     """Run one .ssp, print its errors, write its data, figure and summary."""
     ssp, structure, values, overrides = checked_request(args)
     _, h, _ = experiment_of(structure, None, args.stop_time, args.step_size)
-    every = decimation(OUTPUT_INTERVAL if args.output_interval is None else args.output_interval, h)
+    every = (default_decimation(h) if args.output_interval is None
+             else decimation(args.output_interval, h))
     if args.stream:
         return _run_streamed(args, ssp, values, every * h)
     name = safe_name(args.name) if args.name else run_name(
