@@ -40,5 +40,27 @@ def test_all_of_core_imports_and_runs_with_the_standard_library_only():
     proc = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     n = int(proc.stdout.split()[0])
-    assert n >= 15  # core/{errors,params} + plant 5 + amplifier 4 + estimator 6 modules
+    assert n >= 15  # core/{errors,params} + plant, amplifier, controller, estimator modules
     assert proc.stdout.strip().endswith("outside core: []"), proc.stdout
+
+
+CODE_ESTIMATOR = r"""
+import sys
+from deasense.core.estimator import SelfSensingEstimatorCore
+SelfSensingEstimatorCore()
+print(" ".join(sorted(m.rsplit(".", 1)[1] for m in sys.modules
+                      if m.startswith("deasense.core.estimator."))))
+"""
+
+
+def test_every_module_of_the_estimator_folder_is_one_the_estimator_imports():
+    """The estimator FMU carries every .py of core/estimator (fmu/build.py runtime_files):
+    each must be one the estimator runs on, and test references must live under tests/."""
+    folder = SRC / "deasense" / "core" / "estimator"
+    env = dict(os.environ, PYTHONPATH=str(SRC))
+    proc = subprocess.run([sys.executable, "-c", CODE_ESTIMATOR], capture_output=True,
+                          text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    imported = set(proc.stdout.split())
+    files = {p.stem for p in folder.glob("*.py")} - {"__init__"}
+    assert files == imported, (sorted(files - imported), sorted(imported - files))

@@ -9,8 +9,8 @@ status OK).  The monitor decides, once per sensing period, whether the period
 just ended was *excited*; while it is not, the RLS does not update (nothing
 winds up), and the estimates hold their last good values.
 
-Measure (cheap: one multiply-add and one comparison per sample, the rest once
-per period).  Over each block of M = 1 / (T_s f_e) samples (one sensing period)
+Measure (cheap: one multiply-add and two comparisons per sample in the kernel, the rest in
+:func:`monitor_events`, called once per period and at the rare per-sample events).  Over each block of M = 1 / (T_s f_e) samples (one sensing period)
 the estimator sums the energy of the filtered current regressor,
 E = sum_k phi_i,k^2 with phi_i = R_SCALE F(z) i (volts, :mod:`.models`), the
 regressor that carries the information about C.  Measurement noise alone, white
@@ -77,8 +77,128 @@ def noise_energy(M: int, b: float, i_noise: float, r_scale: float) -> float:
     return M * (r_scale * i_noise) ** 2 * b / (2.0 - b)
 
 
+def outputs(core) -> tuple:
+    """The published outputs a hold keeps: C_hat, C_raw, Rs_hat, Rl_hat, d_hat."""
+    return (core.C_hat, core.C_raw, core.Rs_hat, core.Rl_hat, core.d_hat)
+
+
+def monitor_events(core, c: dict, p: dict, M: int, state, restore, rest):
+    """The excitation monitor as a kernel runs it: one helper for the three kernels.
+
+    The kernel keeps the per-sample sums in its own closure cells (the sample index in the
+    period ``jp``, the energy ``ee``, the last current ``il``, the verdict ``ex``): per
+    sample it increments jp and, unless jp reached the next event index ``jq`` or the
+    current i repeats il, adds x^2 to ee, x its filtered current regressor; otherwise it
+    calls ``ex, jp, ee, jq = event(t, i, il, jp, ee, x, ex)``, which adds x^2 itself and
+    handles what is rare: the end of a sensing period (``jp`` = M + 1: the verdict of
+    :meth:`ExcitationMonitor.judge`, which may revert the kernel to its last good state),
+    the half-period energy test (``excite_drop``; ``jq`` is the next sample index that needs
+    it) and a repeated current (``clip_run`` bit-identical samples, or ``ZERO_REPEATS`` + 1
+    samples of exactly 0 A, mark a clipped or dead channel; the run is counted across
+    periods).
+
+    Parameters
+    ----------
+    core : object
+        the estimator core: its outputs are held and published, its log gets the warnings.
+    c : dict
+        the kernel constants (:func:`.kernel_common.constants`): ``e_min``, ``nclip``.
+    p : dict
+        the resolved parameters (``excite_drop``).
+    M : int
+        samples per sensing period.
+    state : callable
+        ``state()`` -> the kernel's tuple (theta, P, C) now.
+    restore : callable
+        ``restore(tuple)`` sets the kernel's theta, P, C from such a tuple.
+    rest : callable
+        ``rest(x)``: the post filter at rest at x (when the excitation returns).
+
+    Returns
+    -------
+    event, get, check, put, start
+        ``event`` as above; ``get(jp, ee, il, ex)`` the monitor's part of the kernel state;
+        ``check(st, n)`` validates such a part of a kernel with n state floats (and loads
+        the monitor's own state); ``put(checked)`` -> (jp, ee, il, ex, jq) for the kernel;
+        ``start`` the initial ``jq``.
+    """
+    mon = ExcitationMonitor(core, c["e_min"], p["excite_drop"], state() + (outputs(core),))
+    judge, lose, lose_drop = mon.judge, mon.lose, mon.lose_drop
+    nclip = c["nclip"]
+    half = M // 2 if M >= 4 else 0
+    flat = 0                       # 1 once a clipped stretch was seen in this period
+    ifl = 0.0                      # current of that stretch [A]
+    nf = 0                         # consecutive repeats of a current so far
+    g_last = -2                    # sample number (base + jp) of the last repeat
+    base = 0                       # sample number of the current period's start
+    edrop = -1.0                   # half-period energy below which it is lost at once
+    ncl = NO_CLIP                  # clip test armed after the first excited period
+
+    def hold(back):
+        restore(back[:-1])
+        core.C_hat, core.C_raw, core.Rs_hat, core.Rl_hat, core.d_hat = back[-1]
+        core.excited = 0.0
+
+    def next_event(jp, ex):
+        return half if half and jp < half and edrop > 0.0 and ex else M + 1
+
+    def event(t, i, il, jp, ee, x, ex):
+        nonlocal flat, ifl, nf, g_last, base, edrop, ncl
+        if jp > M:                 # a sensing period since the last verdict
+            back = judge(t, ee, flat, ifl, state() + (outputs(core),))
+            flat = 0
+            base += M
+            if back is not None:   # lost: back to the last good state, held
+                hold(back)
+            elif mon.excited != ex:
+                rest(core.C_hat)   # back: the post filter restarts at rest at the held C_hat
+                core.excited = 1.0
+            ex = mon.excited
+            edrop = mon.e_drop
+            ncl = nclip if mon.armed else NO_CLIP
+            jp = 1
+            ee = 0.0
+        ee += x * x
+        if jp == half and ee < edrop and ex:     # the energy collapsed within the period
+            hold(lose_drop(t, ee))
+            ex = 0
+        if i == il:                # a run of identical currents: clipped or a dead channel?
+            g = base + jp
+            nf = nf + 1 if g == g_last + 1 else 1
+            g_last = g
+            if nf >= ncl or (nf >= ZERO_REPEATS and i == 0.0 and ncl < NO_CLIP):
+                flat = 1
+                ifl = i
+                if ex:             # hold at once, not at the period end
+                    hold(lose(t, f"the current is flat at i = {i:.6g} A for {nf + 1} "
+                                 f"samples (clipped at the sensor's range or a dead channel)"))
+                    ex = 0
+        return ex, jp, ee, next_event(jp, ex)
+
+    def get(jp, ee, il, ex):
+        run = nf if g_last == base + jp else 0
+        return {"period_sample": jp, "energy": ee, "flat": flat, "i_flat": ifl, "run": run,
+                "i_last": il, "excited": ex, "monitor": mon.get_state()}
+
+    def check(st, n):
+        mon.set_state(st["monitor"], n)
+        return (int(st["period_sample"]), float(st["energy"]), int(st["flat"]),
+                float(st["i_flat"]), int(st["run"]), float(st["i_last"]), int(st["excited"]))
+
+    def put(checked):
+        nonlocal flat, ifl, nf, g_last, base, edrop, ncl
+        jp, ee, flat, ifl, nf, il, ex = checked
+        base = 0
+        g_last = jp if nf > 0 else -2
+        edrop = mon.e_drop
+        ncl = nclip if mon.armed else NO_CLIP
+        return jp, ee, il, ex, next_event(jp, ex)
+
+    return event, get, check, put, next_event(0, 1)
+
+
 class ExcitationMonitor:
-    """The once-per-period part of the monitor (the kernels do the per-sample sums).
+    """The once-per-period part of the monitor (:func:`monitor_events` drives it).
 
     Parameters
     ----------
