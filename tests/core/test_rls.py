@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from deasense.core.errors import ParameterError
-from deasense.core.estimator.rls import FORM_BOUNDED, FORM_PLAIN, RLS
+from deasense.core.estimator.rls import FORM_BOUNDED, FORM_PLAIN
+from references.rls import RLS
 
 
 def _data(n, N, seed):

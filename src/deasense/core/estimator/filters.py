@@ -1,7 +1,11 @@
-"""Pre- and post-filters of Sec. III.C: F(z) (24)-(26), notch (28), comb (29).
+"""What the estimator's filters of Sec. III.C need at run time: the comb length M (27),
+the notch (28) coefficients and the fractional-tap comb.
 
-Standard library only.  Each filter processes one sample per ``step(x)`` call,
-returns its output and exposes ``get_state``/``set_state`` (JSON-serialisable).
+The prefilter F(z) (24)-(26), the comb (29) and the notch (28) themselves run inlined in
+the kernels (:mod:`.kernel_common`, :mod:`.post_filter`); their readable reference
+classes, which the tests compose and compare the kernels with, are in
+``tests/references/filters.py``.  Standard library only: this module runs inside the
+estimator FMU.
 """
 from __future__ import annotations
 
@@ -48,78 +52,6 @@ def comb_length(T_s: float, f_e: float, rel: float = 1e-9) -> int:
     return M
 
 
-class LowPass:
-    """First-order unit-gain low pass F(s) = 1 / (tau s + 1), the prefilter of (24)-(26).
-
-    Discretised with its exact pole a = exp(-T_s / tau):
-    y_k = a y_{k-1} + (1 - a) x_k.  Its DC gain is exactly 1.  (The zero-order
-    hold equivalent has the same pole but multiplies x_{k-1}: a pure extra
-    delay, harmless for the regression (applied alike to y and phi) but one
-    sample of latency for nothing.)  ``tau`` = 0 disables the filter (a = 0).
-    """
-
-    def __init__(self, tau: float, T_s: float, x0: float = 0.0):
-        if not (tau >= 0.0 and T_s > 0.0):
-            raise ParameterError(f"prefilter tau_f = {tau!r} s must be >= 0 and T_s = {T_s!r} s > 0")
-        self.a = math.exp(-T_s / tau) if tau > 0.0 else 0.0
-        self.b = 1.0 - self.a
-        self.y = float(x0)
-
-    def step(self, x: float) -> float:
-        # y + b (x - y) == a y + b x, one multiply fewer
-        self.y += self.b * (x - self.y)
-        return self.y
-
-    def get_state(self) -> dict:
-        return {"y": self.y}
-
-    def set_state(self, state: dict) -> None:
-        self.y = float(state["y"])
-
-
-class Comb:
-    """Comb filter (29): H(z) = (1/M)(1 - z^-M)/(1 - z^-1), the mean of the last M samples.
-
-    Unit DC gain, zeros at every multiple of f_s / M, group delay (M - 1) / 2
-    samples.  Implemented as a running sum over a ring buffer: O(1) work per
-    sample whatever M.  Adding the new and subtracting the oldest sample leaves
-    a rounding error each time, which would random-walk for ever; so whenever
-    the ring index wraps the sum is recomputed exactly from the buffer (O(M)
-    once every M samples, still O(1) per sample on average), which bounds the
-    error by that of a single M-term sum.  The buffer starts filled with ``x0``
-    (the output starts at x0, not with a ramp from 0).
-    """
-
-    def __init__(self, M: int, x0: float = 0.0):
-        if isinstance(M, bool) or not isinstance(M, int) or M < 1:
-            raise ParameterError(f"comb length M = {M!r} must be a positive integer")
-        self.M = M
-        self.inv_m = 1.0 / M
-        self.ring = [float(x0)] * M
-        self.j = 0
-        self.sum = math.fsum(self.ring)
-
-    def step(self, x: float) -> float:
-        ring, j = self.ring, self.j
-        self.sum += x - ring[j]
-        ring[j] = x
-        j += 1
-        if j == self.M:
-            j = 0
-            self.sum = math.fsum(ring)
-        self.j = j
-        return self.sum * self.inv_m
-
-    def get_state(self) -> dict:
-        return {"ring": list(self.ring), "j": self.j, "sum": self.sum}
-
-    def set_state(self, state: dict) -> None:
-        ring = [float(x) for x in state["ring"]]
-        if len(ring) != self.M:
-            raise ParameterError(f"comb state has {len(ring)} samples, expected M = {self.M}")
-        self.ring, self.j, self.sum = ring, int(state["j"]), float(state["sum"])
-
-
 class FractionalComb:
     """Comb for a non-integer M = m = N + f (0 < f < 1): the mean over m sample periods.
 
@@ -133,9 +65,10 @@ class FractionalComb:
     Its zeros are not exactly at the multiples of f_e = f_s / m, but close: at 20 kHz and
     f_e = 600 Hz (m = 33.33) it attenuates the line at f_e by 90 dB and every harmonic below
     the Nyquist frequency by at least 40.8 dB (the 16th, 9.6 kHz)
-    (:func:`fractional_comb_response`; tests/core/test_filters.py).  A plain comb rounded to
-    M = 33 leaves the 600 Hz line at -30 dB.  Running sum of the N inner samples over a ring
-    of N + 1, recomputed exactly at every wrap like :class:`Comb`.
+    (its response: ``tests/references/filters.py``; tests/core/test_filters.py).  A plain
+    comb rounded to M = 33 leaves the 600 Hz line at -30 dB.  Running sum of the N inner
+    samples over a ring of N + 1, recomputed exactly at every wrap like the comb (29) of the
+    post filter.
     """
 
     def __init__(self, m: float, x0: float = 0.0):
@@ -173,16 +106,6 @@ class FractionalComb:
         self.ring, self.j, self.inner = ring, int(state["j"]), float(state["inner"])
 
 
-def fractional_comb_response(m: float, freq: float, T_s: float) -> complex:
-    """Complex gain of :class:`FractionalComb` (length m) at ``freq`` [Hz]."""
-    import cmath
-    n = int(m)
-    half = 0.5 * (m - n)
-    z = cmath.exp(-1j * 2.0 * math.pi * freq * T_s)
-    g = half + half * z ** (n + 1) + sum(z ** k for k in range(1, n + 1))
-    return g / m
-
-
 def notch_coefficients(M: int, rho: float):
     """(b0, b1, b2, a1, a2) of the notch (28) with its zero pair at f_s / M and unit DC gain.
 
@@ -196,30 +119,3 @@ def notch_coefficients(M: int, rho: float):
     c = math.cos(2.0 * math.pi / M)
     b0 = (1.0 - 2.0 * rho * c + rho * rho) / (2.0 - 2.0 * c)
     return b0, -2.0 * c * b0, b0, -2.0 * rho * c, rho * rho
-
-
-class Notch:
-    """Notch filter (28) at f_e = f_s / M, unit DC gain, pole radius ``rho``.
-
-    Direct form II transposed; the state starts at the steady state of a
-    constant input ``x0`` (the output starts at x0).
-    """
-
-    def __init__(self, M: int, rho: float = 0.95, x0: float = 0.0):
-        self.coef = notch_coefficients(M, rho)
-        b0, b1, b2, a1, a2 = self.coef
-        self.s2 = (b2 - a2) * x0
-        self.s1 = (b1 - a1) * x0 + self.s2
-
-    def step(self, x: float) -> float:
-        b0, b1, b2, a1, a2 = self.coef
-        y = b0 * x + self.s1
-        self.s1 = b1 * x - a1 * y + self.s2
-        self.s2 = b2 * x - a2 * y
-        return y
-
-    def get_state(self) -> dict:
-        return {"s1": self.s1, "s2": self.s2}
-
-    def set_state(self, state: dict) -> None:
-        self.s1, self.s2 = float(state["s1"]), float(state["s2"])

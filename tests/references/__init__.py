@@ -1,0 +1,1 @@
+"""Readable reference implementations the tests compare the inlined kernels with."""
