@@ -1,4 +1,4 @@
-"""AmplifierCore: the driving electronics of the paper's bench (issue 4).
+"""AmplifierCore: the driving electronics of the paper's bench.
 
 What it stands for (Sec. IV): the FPGA generates the actuation waveform and adds
 the sensing injection (100 V, 1 kHz in all self-sensing runs, Sec. IV.B); a Trek
@@ -13,8 +13,8 @@ Signal path at ``step(t, h, v_ref, v_load, i_load)``, computing the outputs at `
    is the input ``v_ref`` received at ``t`` (held, one step of latency like any
    Jacobi connection).
 2. small-signal bandwidth: a first-order low-pass ``tau y' = u - y``,
-   ``tau = 1 / (2 pi bandwidth)``, solved exactly for the continuous command
-   (issue 12): the injection is a sum of sines, whose response through the pole is
+   ``tau = 1 / (2 pi bandwidth)``, solved exactly for the continuous command:
+   the injection is a sum of sines, whose response through the pole is
    the closed-form line ``P(t) = sum |A H(jw)| sin(w t + p + arg H(jw))``; the rest
    ``z = y - P`` obeys ``tau z' = act - z`` exactly, and ``act`` (0.5-10 Hz) is linear
    between communication points to ~1e-9: ``z+ = a z + b1 act + b0 act+`` with
@@ -50,9 +50,9 @@ between the sampled (first-order-hold) filter and the continuous pole:
 injection parameters to the line in ``v_out`` sampled at the communication
 points: since the pole is solved exactly for the continuous command this is the
 continuous gain (1 kHz, 1.2 kHz: exactly 1 compensated, i.e. the 100 V line set;
-0.76822 at -39.81 deg uncompensated).  (Before issue 12 the pole was discretised for
-a piecewise-linear command: 0.99178 compensated, the first-order hold's interpolation
-of a sine sampled 20 times per period.)  The compensated command peak is
+0.76822 at -39.81 deg uncompensated).  (A pole discretised for a piecewise-linear command,
+as in the first releases, gives 0.99178 compensated: the first-order hold's interpolation of
+a sine sampled 20 times per period.)  The compensated command peak is
 ``sqrt(1 + (f / bandwidth)^2)`` times ``sense_amplitude`` (130 V at 1 kHz), which
 the default levels leave room for (300 V - 130 V > 0).
 
@@ -69,7 +69,7 @@ a few LSB of a 16-bit +-10 V converter); it is 0.3 % of the 100 V injection.
 noise.  The anti-alias filter is off by default (the estimator has its own
 prefilter F(z), Table I).
 
-Current-channel phase lag (``i_lag_tau``, default 0 = off; a non-ideality of issue 12):
+Current-channel phase lag (``i_lag_tau``, default 0 = off; a non-ideality of the real bench):
 a first-order low-pass on the current channel alone, ``tau_i i_f' = i - i_f``, solved
 exactly for a current linear between the samples (as the pole above), applied to the
 measured current (the sensing circuit's transimpedance stage

@@ -1,4 +1,4 @@
-"""PositionControllerCore: sensorless closed-loop position control of the DEA (issue 17).
+"""PositionControllerCore: sensorless closed-loop position control of the DEA.
 
 The paper's future work: "the experimentation of the developed self-sensing methods in
 closed loop sensor-free control schemes"; Sec. II: the NBS hysteresis "can be effectively
@@ -23,7 +23,7 @@ Signal path at ``step(t, h, d_meas)``, computing the outputs at ``t + h``:
    force actually applied goes back to the integrator (anti-windup).
 
 The default gains (Kp 90 N/m, T_i 40 ms, Kd 0.25 N.s/m, T_f 10 ms, gamma 1), also bound by
-both closed-loop SSPs, are tuned for issue 12's membrane and so that their gain at 500 Hz
+both closed-loop SSPs, are tuned for the rate-dependent membrane and so that their gain at 500 Hz
 leaves the estimator's feedthrough of the command a margin; the former, stiffer ones (Kp 120,
 T_i 50 ms, Kd 0.6, T_f 2 ms) limit-cycled there (docs/CONTROL.md,
 :mod:`deasense.analysis.control_design`).

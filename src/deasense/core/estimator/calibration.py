@@ -1,5 +1,5 @@
 """Capacitance-to-stroke calibration (Sec. III.C, IV.B): the paper's third-order polynomial,
-or the physics map of the cone (issue 16).
+or the physics map of the cone (the best configuration's, docs/BEST.md).
 
 ``calib_map`` = 0, the paper's polynomial in the relative deviation x::
 

@@ -1,4 +1,4 @@
-"""Charge fusion (issue 16, ``charge_fusion`` = 1): C from the charge the measured current
+"""Charge fusion (``charge_fusion`` = 1, in the best configuration): C from the charge the measured current
 carries, anchored by the RLS estimate.
 
 The RLS of Sec. III reads C from the sensing injection alone: about 60 V of the 100 V sine

@@ -20,7 +20,7 @@ delivered at t.  The terminal voltage goes from the value received at the previo
 communication point to the one received now, so it reaches ``v`` at t + h: the plant adds one
 communication step of latency.  In between it is (parameter ``hold``) 0: a first-order hold
 (piecewise linear); 1: the cubic Hermite through (v, dv) at both points, with ``dv`` the
-amplifier's exact output slope ``dv_out`` (issue 12).  The real amplifier output is
+amplifier's exact output slope ``dv_out`` (the continuous drive voltage).  The real amplifier output is
 continuous, and the difference matters: for a piecewise-linear voltage the RC model (20) is
 the exact discrete model, which hides the forward-Euler bias of Fig. 9/10; with hold 1 the
 co-simulated bench is the continuous-data case (model 2's C bias (T_s/2)/K - 1, K =
@@ -57,7 +57,7 @@ and rate dependence.  The field at 2.5 kV is 95.1 MV/m (E_bd 100 MV/m).  First r
 (2.98 -> 5.27 mm), jump down at 0.98 kV (4.42 -> 2.41 mm); in a 250 V/s ramp the snap through
 the NBS's unstable point lags the folds to 1.89 / 0.90 kV.
 
-Rate dependence (issue 12).  The film's Maxwell branch is mu_v = 10 kPa (5 % of mu = 200 kPa)
+Rate dependence (the viscoelastic membrane).  The film's Maxwell branch is mu_v = 10 kPa (5 % of mu = 200 kPa)
 with tau_v = 50 ms: a standard linear solid with a loss factor of at most
 mu_v / (2 mu sqrt(1 + mu_v/mu)) = 0.024 (at 3.3 Hz), the order of a silicone film's (silicone
 DE films show loss factors of a few hundredths, nearly flat over 0.1-10 Hz, against 0.3-1 for
@@ -76,7 +76,7 @@ and rate dependent by another mechanism: the carbon electrodes' resistance follo
 state e_r relaxing with tau_e = 0.2 s (piezoresistive relaxation of the filled electrode),
 Re = Re0 s (1 + beta_h x + beta_r x^2) with x = e - e_r, which exerts no force.
 
-Non-idealities (issue 12, all off by default; their effect on Table IV is in the report of
+Non-idealities of the real device (all off by default; their effect on Table IV is in the report of
 ``deasense reproduce``): ``c_voltage`` voltage-dependent thinning at a fixed stroke
 (C x (1 + c_voltage v_C^2), with v_C of the previous point); ``c_visco`` C following the
 film's viscoelastic state (C0 (s + c_visco (e - e_v)): a branch-dependent C-d map);
@@ -169,7 +169,7 @@ PARAMETERS: tuple[Param, ...] = (
     Param("hold", 0, "", "voltage between communication points: 0 first-order hold of v; "
           "1 cubic Hermite from (v, dv) at consecutive points (continuous, as the real amplifier "
           "output; the SSPs bind 1)", 0, 1, integer=True, choices=HOLDS),
-    # Non-idealities of the real device (issue 12), all off by default.
+    # Non-idealities of the real device, all off by default.
     Param("c_voltage", 0.0, "1/V2", "voltage-dependent thinning at fixed stroke: C = C(d) "
           "(1 + c_voltage v_C^2) (e.g. 2e-9: +1.2 % at 2.5 kV)", 0.0, 1e-6),
     Param("c_visco", 0.0, "", "capacitance following the viscoelastic state: C = C0 (s + c_visco "
