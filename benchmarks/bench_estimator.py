@@ -1,20 +1,25 @@
 """Microseconds per sample of the estimator core step: model 2, prefilter, comb (the defaults).
 
-Run: ``PYTHONPATH=src python benchmarks/bench_estimator.py [n_samples] [--against REV]``.
+Run: ``python benchmarks/bench_estimator.py [n_samples] [--against REV] [--options] [--short]``.
 Prints the core next to the bare loop of benchmarks/common.py, measured in the
-same process and interleaved (best of 7 each), and checks the 1.5 us target.
+same process and interleaved (best of 7 each, in this process's CPU time), and checks the
+1.5 us target.
 The inputs are precomputed lists so the figure is the estimator's own cost
 plus the unavoidable per-sample call from a Python loop (the FMU adapter pays
-that call too).  ``--against REV`` also measures the estimator core of git revision
-REV (e.g. ``main``, extracted with ``git archive`` into a temporary folder and
-imported beside this one), interleaved, and prints the ratio: the cost of a change
-(issue 13's time check and excitation monitor: measured 1.17-1.22x, +0.15-0.19 us on a
-loaded 2-core machine; 0.86 -> 1.03 us per sample).
+that call too).
 
-Issue 16: the best configuration (ssp/src/best.ssv, the estimator parameters of
-ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the
-ratio best / paper is printed with the 3 us budget of the issue; ``--options`` also measures
-each of issue 16's options alone on top of the paper's configuration.
+The best configuration (ssp/src/best.ssv, the estimator parameters of ssp/Best.ssv) is
+measured beside the paper's in the same process, interleaved, and the ratio best / paper is
+printed with its 3 us budget; ``--options`` also measures each of the options that
+configuration is made of alone on top of the paper's configuration.
+
+``--against REV`` also measures the estimator core of git revision REV (e.g. ``main``,
+extracted with ``git archive`` into a temporary folder and imported beside this one) on
+every configuration measured, interleaved, and prints the ratio this / REV per
+configuration: the cost of a change (the time check and the excitation monitor cost
+1.17-1.22x, +0.15-0.19 us on a loaded 2-core machine: 0.86 -> 1.03 us per sample).
+``--short`` (or ``DEASENSE_BENCH_SHORT=1``): 2,000 samples and 2 repeats, a smoke run
+for the test suite (the ratios are then rough).
 """
 from __future__ import annotations
 
@@ -24,14 +29,18 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SRC = os.path.join(HERE, "..", "src")
 sys.path.insert(0, HERE)
 
-from common import bare_loop, best_of, report  # noqa: E402
+from common import SHORT, argv, bare_loop, best_of, report  # noqa: E402
 
 TARGET_US = 1.5
+#: CPU time of this process: the loops are single-threaded, and on a shared machine the wall
+#: time also counts the other processes' share of the CPU
+CLOCK = time.process_time
 BEST_BUDGET_US = 3.0
 
 
@@ -73,7 +82,8 @@ def checkout(rev, folder):
     return root
 
 
-#: issue 16's options one at a time (``--options``), each on top of the paper's configuration
+#: the best configuration's options one at a time (``--options``), each on top of the paper's
+#: configuration
 OPTIONS = {
     "calib_map 1": dict(calib_map=1, c_ref=8.3e-11, calib_a1=5e-3),
     "tau_hp 1.59 ms": dict(tau_hp=1.59e-3),
@@ -91,7 +101,8 @@ OPTIONS = {
 }
 
 
-def main(n: int = 20000, against: str | None = None, options: bool = False) -> float:
+def main(n: int = 20000, against: str | None = None, options: bool = False,
+         repeats: int = 7, rounds: int = 3) -> float:
     Ts = 50e-6
     w = 2.0 * math.pi * 1000.0 * Ts
     # A series RC at 1 kHz in steady state (phasor solution) so the RLS does real work
@@ -101,52 +112,55 @@ def main(n: int = 20000, against: str | None = None, options: bool = False) -> f
     v = [300.0 + 100.0 * math.sin(k * w) for k in range(n)]
     i = [(I * complex(math.cos(k * w), math.sin(k * w))).imag for k in range(n)]
     t = [k * Ts for k in range(n)]
+    configs = {"paper": {}, "best": best_parameters()}
+    if options:
+        configs.update(OPTIONS)
     with tempfile.TemporaryDirectory() as tmp:
         classes = {"this": load_core(SRC)}
-        configs = {"this": {}, "best": best_parameters()}
-        classes["best"] = classes["this"]
-        if options:
-            for name, kw in OPTIONS.items():
-                configs[name] = kw
-                classes[name] = classes["this"]
         if against:
             classes[against] = load_core(checkout(against, tmp))
         cores = {}
 
-        def runner(name):
+        def runner(code, name):
             def run(m):
-                core = cores[name] = classes[name](**configs.get(name, {}))
+                core = cores[code, name] = classes[code](**configs[name])
                 step = core.step
                 for k in range(m):
                     step(t[k], Ts, v[k], i[k])
             return run
 
-        results = {name: [] for name in classes}
+        results = {(code, name): [] for name in configs for code in classes}
         bare = []
-        for _ in range(3):           # interleave cores and baseline against machine noise
-            for name in classes:
-                results[name].append(best_of(runner(name), n))
-            bare.append(best_of(bare_loop, n))
-    us_core = min(results["this"])
+        for _ in range(rounds):      # interleave cores and baseline against machine noise
+            for code, name in results:
+                results[code, name].append(best_of(runner(code, name), n, repeats, CLOCK))
+            bare.append(best_of(bare_loop, n, repeats, CLOCK))
+    us = {key: min(r) for key, r in results.items()}
+    us_core = us["this", "paper"]
     us_bare = min(bare)
     print(report("estimator core (model 2, prefilter, comb)", us_core, us_bare, TARGET_US))
-    core = cores["this"]
+    core = cores["this", "paper"]
     print(f"  final C_hat = {core.C_hat:.6e} F, Rs_hat = {core.Rs_hat:.6e} Ohm")
-    us_best = min(results["best"])
+    us_best = us["this", "best"]
     print(report("best configuration (ssp/Best.ssv)", us_best, us_bare, BEST_BUDGET_US))
     print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
     for name in OPTIONS if options else ():
-        us = min(results[name])
-        print(f"  option {name:31s}: {us:.3f} us/step, / paper {us / us_core:.3f}")
+        print(f"  option {name:36s}: {us['this', name]:.3f} us/step, / paper "
+              f"{us['this', name] / us_core:.3f}")
     if against:
-        us_ref = min(results[against])
-        print(f"  against {against}: {us_ref:.3f} us/step; this / {against} = {us_core / us_ref:.3f} "
-              f"({us_core - us_ref:+.3f} us/step)")
+        worst = 0.0
+        for name in configs:
+            ref = us[against, name]
+            ratio = us["this", name] / ref
+            worst = max(worst, ratio)
+            print(f"  against {against}, {name:36s}: {ref:.3f} -> {us['this', name]:.3f} us/step, "
+                  f"this / {against} = {ratio:.3f} ({us['this', name] - ref:+.3f} us/step)")
+        print(f"  against {against}: the largest ratio this / {against} is {worst:.3f}")
     return us_core
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:]]
+    args = argv()
     rev = None
     if "--against" in args:
         j = args.index("--against")
@@ -154,4 +168,7 @@ if __name__ == "__main__":
         del args[j:j + 2]
     opts = "--options" in args
     args = [a for a in args if a != "--options"]
-    main(int(args[0]) if args else 20000, rev, opts)
+    if SHORT:
+        main(int(args[0]) if args else 2000, rev, opts, repeats=2, rounds=1)
+    else:
+        main(int(args[0]) if args else 20000, rev, opts)

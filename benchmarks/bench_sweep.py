@@ -11,6 +11,10 @@ baseline, and the same for 100 empty points (the cost of the sweep's bookkeeping
 On a shared machine the 2-worker figure is bounded by the cores the others
 leave free: the load average is printed before and after, and the mean seconds a run took
 on its worker with 1 and with 2 workers shows how much the two runs slowed each other.
+
+Run: ``python benchmarks/bench_sweep.py [--short]`` (after build_fmus.py).  The short mode:
+2 points of 0.1 s, neither the cluster start-up timed apart (so the overhead figures
+include it) nor the empty points.
 """
 import os
 import sys
@@ -20,14 +24,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import SHORT  # noqa: E402
 
 from deasense.cosim.parallel import local_client  # noqa: E402
 from deasense.cosim.sweep import (file_digest, grid_points, parse_grid, run_point,  # noqa: E402
                                   run_sweep)
 
 SSP = ROOT / "ssp" / "Sine0p5Hz.ssp"
-STOP = 3.0  # s simulated: about 2 s of wall time per run on the runner
-GRIDS = [parse_grid("estimator.mu=0.6,0.7,0.8,0.9"), parse_grid("amplifier.seed=1,2")]
+STOP = 0.1 if SHORT else 3.0  # s simulated: about 2 s of wall time per run on the runner
+GRIDS = ([parse_grid("estimator.mu=0.6,0.7")] if SHORT else
+         [parse_grid("estimator.mu=0.6,0.7,0.8,0.9"), parse_grid("amplifier.seed=1,2")])
 FIGS = ("mean", "rms", "peak", "stroke_mm")
 EMPTY = 100
 
@@ -52,8 +60,8 @@ def main():
     t_base = time.perf_counter() - t
     assert all(r["status"] == "ok" for r in base), base
 
-    start = {}
-    for w in (1, 2):
+    start = {1: 0.0, 2: 0.0}
+    for w in () if SHORT else (1, 2):
         t = time.perf_counter()
         with local_client(w):
             pass
@@ -70,12 +78,14 @@ def main():
     assert [{k: r[k] for k in FIGS} for r in runs[1][1]] == \
         [{k: r[k] for k in FIGS} for r in runs[2][1]] == [{k: r[k] for k in FIGS} for r in base]
 
+    t_empty = float("nan")
     with tempfile.TemporaryDirectory() as out:
         t = time.perf_counter()
-        run_sweep(SSP, [parse_grid(f"amplifier.seed=1:{EMPTY}:{EMPTY}")], out, stop_time=STOP,
-                  master="runner", workers=1, progress=False, plot=False,
-                  point_function=empty_point)
-        t_empty = time.perf_counter() - t - start[1]
+        if not SHORT:              # a third cluster: too slow for the short mode
+            run_sweep(SSP, [parse_grid(f"amplifier.seed=1:{EMPTY}:{EMPTY}")], out, stop_time=STOP,
+                      master="runner", workers=1, progress=False, plot=False,
+                      point_function=empty_point)
+            t_empty = time.perf_counter() - t - start[1]
 
     rate = lambda sec: 60.0 * n / sec  # noqa: E731
     mean_wall = lambda rows: sum(r["wall_s"] for r in rows) / len(rows)  # noqa: E731
@@ -87,7 +97,7 @@ def main():
               f"(a run on its worker: {mean_wall(rows):.2f} s; cluster start-up alone "
               f"{start[w]:.1f} s)")
     t1, t2 = runs[1][0], runs[2][0]
-    print(f"speed-up of 2 workers over 1: {t1 / t2:.2f}x (target >= 1.6; "
+    print(f"speed-up of 2 workers over 1: ratio {t1 / t2:.2f}x (target >= 1.6; "
           f"{t1 / t2 / 2 * 100:.0f} % parallel efficiency)")
     print(f"overhead per point, 1 worker against the baseline: {(t1 - t_base) / n:.2f} s "
           f"including the cluster start-up, {(t1 - start[1] - t_base) / n:.3f} s without it "

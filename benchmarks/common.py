@@ -3,19 +3,38 @@
 The machines are shared and noisy, so every benchmark reports a *ratio* against a
 baseline measured in the same process, interleaved with the measurement, and
 takes the best of several repeats of each.
+
+Every benchmark has a short mode, ``--short`` on its command line or
+``DEASENSE_BENCH_SHORT=1`` in the environment (:data:`SHORT`): the same measurements on a
+few thousand steps and fewer repeats, a smoke run of seconds that the test suite runs
+(tests/test_benchmarks.py); its ratios are rough.
 """
 from __future__ import annotations
 
+import os
+import sys
 import time
 
+#: True in the short mode (``--short`` or ``DEASENSE_BENCH_SHORT=1``)
+SHORT = "--short" in sys.argv[1:] or os.environ.get("DEASENSE_BENCH_SHORT") == "1"
 
-def best_of(fn, n: int, repeats: int = 7) -> float:
-    """Best wall time per call of ``fn(n)`` (which must run n iterations), in microseconds."""
+
+def argv() -> list[str]:
+    """The command-line arguments without ``--short`` (which :data:`SHORT` holds)."""
+    return [a for a in sys.argv[1:] if a != "--short"]
+
+
+def best_of(fn, n: int, repeats: int = 7, clock=time.perf_counter) -> float:
+    """Best time per iteration of ``fn(n)`` (which must run n iterations), in microseconds.
+
+    ``clock``: wall time by default; ``time.process_time`` (this process's CPU time) for a
+    single-threaded loop on a machine whose other processes steal the CPU.
+    """
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn(n)
-        dt = time.perf_counter() - t0
+        dt = clock() - t0
         best = min(best, dt)
     return best / n * 1e6
 
