@@ -133,6 +133,7 @@ def monitor_events(core, c: dict, p: dict, M: int, state, restore, rest):
     base = 0                       # sample number of the current period's start
     edrop = -1.0                   # half-period energy below which it is lost at once
     ncl = NO_CLIP                  # clip test armed after the first excited period
+    end = M + 1                    # jp of the sample after a period's end: the verdict
 
     def hold(back):
         restore(back[:-1])
@@ -140,12 +141,13 @@ def monitor_events(core, c: dict, p: dict, M: int, state, restore, rest):
         core.excited = 0.0
 
     def next_event(jp, ex):
-        return half if half and jp < half and edrop > 0.0 and ex else M + 1
+        return half if half and jp < half and edrop > 0.0 and ex else end
 
     def event(t, i, il, jp, ee, x, ex):
         nonlocal flat, ifl, nf, g_last, base, edrop, ncl
         if jp > M:                 # a sensing period since the last verdict
-            back = judge(t, ee, flat, ifl, state() + (outputs(core),))
+            back = judge(t, ee, flat, ifl, state() + ((core.C_hat, core.C_raw, core.Rs_hat,
+                                                       core.Rl_hat, core.d_hat),))
             flat = 0
             base += M
             if back is not None:   # lost: back to the last good state, held
@@ -173,7 +175,8 @@ def monitor_events(core, c: dict, p: dict, M: int, state, restore, rest):
                     hold(lose(t, f"the current is flat at i = {i:.6g} A for {nf + 1} "
                                  f"samples (clipped at the sensor's range or a dead channel)"))
                     ex = 0
-        return ex, jp, ee, next_event(jp, ex)
+        # the next event index (next_event, inlined: this runs twice per period)
+        return ex, jp, ee, (half if half and jp < half and edrop > 0.0 and ex else end)
 
     def get(jp, ee, il, ex):
         run = nf if g_last == base + jp else 0
