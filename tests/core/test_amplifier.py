@@ -362,7 +362,7 @@ def test_switch_on_from_zero_then_tracks_the_command():
     assert rec[k] == pytest.approx(1300.0, rel=1e-3)
 
 
-# --------------------------------------------------------------------------- dv_out (issue 12)
+# --------------------------------------------------------------------------- dv_out (the continuous drive voltage)
 @pytest.mark.parametrize("params", [{}, {"sense_compensate": 0}, {"waveform": 4, "sweep_f1": 10.0},
                                     {"waveform": 3}, {"bandwidth": 0.0}])
 def test_dv_out_is_the_derivative_of_v_out(params):

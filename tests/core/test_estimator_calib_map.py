@@ -1,4 +1,4 @@
-"""The physics calibration map (estimator ``calib_map`` = 1, issue 16): against the plant's
+"""The physics calibration map (estimator ``calib_map`` = 1): against the plant's
 own C(d), the kernels against the reference function, the fit, refusals and state."""
 
 import numpy as np
@@ -95,7 +95,7 @@ def test_fit_physics_map_recovers_a_cone_with_a_constant_factor():
     assert fit["calib_a0"] == pytest.approx(2e-5, abs=1e-8)
     assert fit["calib_a2"] == fit["calib_a3"] == 0.0
     assert np.max(np.abs(calibration_map(fit)(C_hat) - d - 2e-5)) < 1e-9
-    # the cubic cannot: its residual on the same cone is tens of micrometres (issue 16's 0.6 %)
+    # the cubic cannot: its residual on the same cone is tens of micrometres (the cubic's 0.6 %)
     cub = fit_calibration(C_hat, d)
     assert np.max(np.abs(calibration_map(cub)(C_hat) - d)) > 5e-6
 

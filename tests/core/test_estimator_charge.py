@@ -1,4 +1,4 @@
-"""Issue 16's charge fusion (charge_fusion = 1, deasense.core.estimator.charge) against a
+"""The charge fusion (charge_fusion = 1, deasense.core.estimator.charge) against a
 continuous-time reference: a series RC with leakage (Rl C = tau_l) whose C snaps through,
 integrated by scipy's solve_ivp; refusals, state, lost excitation."""
 import functools

@@ -1,4 +1,4 @@
-"""Issue 16's estimator options tau_hp (high-pass ahead of the prefilter) and post_filter 3
+"""The best configuration's estimator options tau_hp (high-pass ahead of the prefilter) and post_filter 3
 (comb + constant-velocity Kalman filter with lead), against independent numpy/scipy
 references; refusals and state."""
 import math
