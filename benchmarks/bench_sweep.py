@@ -78,10 +78,10 @@ def main():
     assert [{k: r[k] for k in FIGS} for r in runs[1][1]] == \
         [{k: r[k] for k in FIGS} for r in runs[2][1]] == [{k: r[k] for k in FIGS} for r in base]
 
-    t_empty = float("nan")
-    with tempfile.TemporaryDirectory() as out:
-        t = time.perf_counter()
-        if not SHORT:              # a third cluster: too slow for the short mode
+    t_empty = 0.0
+    if not SHORT:                  # a third cluster: too slow for the short mode
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
             run_sweep(SSP, [parse_grid(f"amplifier.seed=1:{EMPTY}:{EMPTY}")], out, stop_time=STOP,
                       master="runner", workers=1, progress=False, plot=False,
                       point_function=empty_point)
@@ -93,16 +93,20 @@ def main():
           f"(a run: {mean_wall(base):.2f} s)")
     for w in (1, 2):
         sec, rows = runs[w]
+        started = "not timed (short mode)" if SHORT else f"{start[w]:.1f} s"
         print(f"Dask, {w} worker{'s' if w > 1 else ' '}:    {sec:6.1f} s  {rate(sec):5.1f} points/min  "
-              f"(a run on its worker: {mean_wall(rows):.2f} s; cluster start-up alone "
-              f"{start[w]:.1f} s)")
+              f"(a run on its worker: {mean_wall(rows):.2f} s; cluster start-up alone {started})")
     t1, t2 = runs[1][0], runs[2][0]
     print(f"speed-up of 2 workers over 1: ratio {t1 / t2:.2f}x (target >= 1.6; "
           f"{t1 / t2 / 2 * 100:.0f} % parallel efficiency)")
-    print(f"overhead per point, 1 worker against the baseline: {(t1 - t_base) / n:.2f} s "
-          f"including the cluster start-up, {(t1 - start[1] - t_base) / n:.3f} s without it "
-          f"(the workers' first imports); {t_empty / EMPTY * 1e3:.1f} ms per point of "
-          f"{EMPTY} empty points (submit, result, the point's record written and synced)")
+    if SHORT:
+        print(f"overhead per point, 1 worker against the baseline: {(t1 - t_base) / n:.2f} s "
+              f"including the cluster start-up (short mode: no empty points)")
+    else:
+        print(f"overhead per point, 1 worker against the baseline: {(t1 - t_base) / n:.2f} s "
+              f"including the cluster start-up, {(t1 - start[1] - t_base) / n:.3f} s without it "
+              f"(the workers' first imports); {t_empty / EMPTY * 1e3:.1f} ms per point of "
+              f"{EMPTY} empty points (submit, result, the point's record written and synced)")
     busy = {w: sum(r["wall_s"] for r in runs[w][1]) / (w * (runs[w][0] - start[w])) for w in (1, 2)}
     print(f"workers busy running points: {busy[1] * 100:.0f} % (1 worker), {busy[2] * 100:.0f} % "
           "(2 workers) of the sweep's time after the cluster start-up")
