@@ -47,6 +47,8 @@ def post_filter(core, c: dict, M: int, x0: float):
     sc = fsum(ring)
     s1, s2 = notch_rest(notch, x0)
 
+    phys = c["cmap"] == 1          # the physics map: s = sqrt(max(x, 0)) in place of x
+    sqrt = math.sqrt
     if pf == 1:
         def post(C):
             nonlocal j, sc
@@ -58,6 +60,8 @@ def post_filter(core, c: dict, M: int, x0: float):
                 sc = fsum(ring)
             Ch = sc * invM
             x = Ch * icref - 1.0
+            if phys:
+                x = sqrt(x) if x > 0.0 else 0.0
             core.C_hat = Ch
             core.C_raw = C
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
@@ -68,12 +72,16 @@ def post_filter(core, c: dict, M: int, x0: float):
             s1 = nb1 * C - na1 * Ch + s2
             s2 = nb2 * C - na2 * Ch
             x = Ch * icref - 1.0
+            if phys:
+                x = sqrt(x) if x > 0.0 else 0.0
             core.C_hat = Ch
             core.C_raw = C
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
     else:
         def post(C):
             x = C * icref - 1.0
+            if phys:
+                x = sqrt(x) if x > 0.0 else 0.0
             core.C_hat = C
             core.C_raw = C
             core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
@@ -82,43 +90,6 @@ def post_filter(core, c: dict, M: int, x0: float):
         kal = CombKalman(core, c, M, ring, x0)
         post = kal.step
         core.comb_output = kal.comb    # read once per period (charge fusion's cf_comb_lag)
-    if c["cmap"] == 1 and pf != 3:
-        # the physics map (calibration.physics_map): same filters, s = sqrt(max(x, 0)) for x;
-        # separate closures so that the paper's path stays exactly as it was
-        sqrt = math.sqrt
-        if pf == 1:
-            def post(C):
-                nonlocal j, sc
-                sc += C - ring[j]
-                ring[j] = C
-                j += 1
-                if j == M:
-                    j = 0
-                    sc = fsum(ring)
-                Ch = sc * invM
-                x = Ch * icref - 1.0
-                x = sqrt(x) if x > 0.0 else 0.0
-                core.C_hat = Ch
-                core.C_raw = C
-                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
-        elif pf == 2:
-            def post(C):
-                nonlocal s1, s2
-                Ch = nb0 * C + s1
-                s1 = nb1 * C - na1 * Ch + s2
-                s2 = nb2 * C - na2 * Ch
-                x = Ch * icref - 1.0
-                x = sqrt(x) if x > 0.0 else 0.0
-                core.C_hat = Ch
-                core.C_raw = C
-                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
-        else:
-            def post(C):
-                x = C * icref - 1.0
-                x = sqrt(x) if x > 0.0 else 0.0
-                core.C_hat = C
-                core.C_raw = C
-                core.d_hat = a0 + x * (a1 + x * (a2 + x * a3))
 
     def rest(x):
         nonlocal j, sc, s1, s2
