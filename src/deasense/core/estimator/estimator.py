@@ -36,8 +36,9 @@ in :mod:`.parameters`; per sample, one closure per regression size runs (the RLS
 kernels :mod:`.full_model` for model 1, :mod:`.rc_series` for 2/5, :mod:`.capacitor` for
 3/4; what they share: :mod:`.kernel_common`), and ``initialize`` puts it in place of
 :meth:`step` on the instance.  The kernels inline the arithmetic of the reference RLS and
-filters that the tests compose (``tests/references``) and are checked against them
-(``tests/core/test_estimator.py``).
+filters of ``tests/references`` and are checked against their composition bit for bit
+(``tests/core/test_estimator_references.py``) and against an independent numpy/scipy
+pipeline (``tests/core/test_estimator.py``).
 """
 from __future__ import annotations
 
