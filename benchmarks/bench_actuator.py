@@ -96,7 +96,7 @@ def main(argv=None) -> int:
                    else "BELOW (a loaded machine moves the wall clock)")
         print(f"  {clock:4s}: actuator FMU at 1 ms (fmpy) {a / stop:6.3f} s per simulated s "
               f"({rt:.2f}x real time); three-FMU SSP at 50 us (runner) {s / stop:6.3f} s per "
-              f"simulated s ({stop / s:.2f}x real time); actuator {speed:.2f}x faster; targets "
+              f"simulated s ({stop / s:.2f}x real time); speed ratio SSP / actuator {speed:.2f}x; targets "
               f">= {TARGET_REAL_TIME:g}x real time, >= {TARGET_SPEEDUP:g}x faster: {verdict}")
     return 0
 

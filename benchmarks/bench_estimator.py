@@ -8,7 +8,7 @@ The inputs are precomputed lists so the figure is the estimator's own cost
 plus the unavoidable per-sample call from a Python loop (the FMU adapter pays
 that call too).
 
-The best configuration (ssp/src/best.ssv, the estimator parameters of ssp/Best.ssv) is
+The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of ssp/Best.ssv) is
 measured beside the paper's in the same process, interleaved, and the ratio best / paper is
 printed with its 3 us budget; ``--options`` also measures each of the options that
 configuration is made of alone on top of the paper's configuration.
@@ -45,9 +45,9 @@ BEST_BUDGET_US = 3.0
 
 
 def best_parameters():
-    """Estimator keyword arguments of the shipped best configuration (ssp/src/best.ssv)."""
+    """Estimator keyword arguments of the shipped best configuration (src/deasense/data/ssp/best.ssv)."""
     from xml.etree import ElementTree as ET
-    path = os.path.join(HERE, "..", "ssp", "src", "best.ssv")
+    path = os.path.join(HERE, "..", "src", "deasense", "data", "ssp", "best.ssv")
     ns = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
     out = {}
     for par in ET.parse(path).getroot().iter(f"{ns}Parameter"):

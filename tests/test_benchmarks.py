@@ -26,7 +26,7 @@ RATIO = re.compile(r"\bratio\b.*\d")
 
 def has_short_mode(script: str) -> bool:
     text = (BENCH / script).read_text()
-    return "DEASENSE_BENCH_SHORT" in text or "from common import SHORT" in text
+    return "--short" in text or "DEASENSE_BENCH_SHORT" in text or "from common import SHORT" in text
 
 
 @pytest.fixture(scope="module")
@@ -61,9 +61,8 @@ def test_there_are_benchmarks():
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_benchmark_runs_in_its_short_mode(script, request):
     if not has_short_mode(script):
-        request.applymarker(pytest.mark.xfail(reason=f"{script} has no short mode yet "
-                                                     "(--short / DEASENSE_BENCH_SHORT=1)"))
-        pytest.fail(f"{script} has no short mode: it would run in full")
+        pytest.fail(f"{script} has no short mode (--short / DEASENSE_BENCH_SHORT=1): the suite "
+                    "cannot run it")
     code, stdout, stderr, seconds = request.getfixturevalue("runs")[script]
     assert code == 0, f"{script} exited {code} after {seconds:.0f} s:\n{stdout}\n{stderr[-3000:]}"
     ratios = [line for line in stdout.splitlines() if RATIO.search(line)]

@@ -78,7 +78,7 @@ def test_margin_model_predicts_the_simulated_stability_limit(built):
 
 
 def test_shipped_gains_margins_and_fairness():
-    """The closed-loop SSPs bind one set of gains for both loops (ssp/src/experiments/
+    """The closed-loop SSPs bind one set of gains for both loops (the experiments/
     ClosedLoop*.ssv).  On the linear model the self-sensing loop keeps at least 28 deg of phase
     margin and 11 dB of gain margin at every stroke, crossover 18-30 Hz (measured 30.6-58.0 deg,
     12.3-12.9 dB, 18.3-26.5 Hz); the least margin is on the NBS branch."""

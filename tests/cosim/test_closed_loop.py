@@ -4,7 +4,7 @@
 Shortened runs on the in-process cores (bit-identical to the FMUs, checked below): the
 shipped staircase 2.6 -> 5.0 mm (levels 3.2, 3.8, 4.4 inside the NBS's bistable band, where
 the open loop jumps) up to the first step back down (2.6 s), and a 0.5 Hz sine over the same
-band.  Both systems bind the same gains (ssp/src/experiments/ClosedLoop*.ssv: Kp 90 N/m,
+band.  Both systems bind the same gains (the experiments/ClosedLoop*.ssv: Kp 90 N/m,
 T_i 40 ms, Kd 0.25 N.s/m, T_f 10 ms, gamma 1).  Measured (docs/CONTROL.md): staircase RMS
 20.8 um / 20.7 um (0.86 % of the 2.4 mm span, ratio 1.00), sine 8.1 um / 3.6 um (ratio 2.29:
 on the slow sine the sensor loop is nearly exact and the self-sensing loop sits at its sensing

@@ -48,10 +48,10 @@ within a few microseconds per step):
 The error is second order in the mechanical motion only, which is slow (tens of Hz) against
 the 20 kHz step: the RMS current error against a solve_ivp (rtol 1e-10) solution of the same
 equations is 2e-4 even for a lightly damped 1.1 mm, 20 Hz motion
-(tests/test_plant.py).  For drive 1 and 2 the stroke is kinematic (stage formula / held d_in)
+(tests/core/test_plant.py).  For drive 1 and 2 the stroke is kinematic (stage formula / held d_in)
 and only steps 2-3 run.
 
-Defaults (the paper's device, NOTES 2; measured in tests/test_plant.py): a 5 mm wide annulus
+Defaults (the paper's device, NOTES 2; measured in tests/core/test_plant.py): a 5 mm wide annulus
 (frames r 5 / 10 mm, electrodes 6-8.9 mm), so C(d) = C0 (1 + d^2 / (5 mm)^2).  The bias springs
 pre-deflect the membrane to about half its width: at rest (0 V) d = 2.31 mm, C = 0.102 nF; at
 2.5 kV d = 5.73 mm, C = 0.195 nF (C x1.9 over the 3.42 mm stroke; (dC/dd)/C is 0.15 /mm at
