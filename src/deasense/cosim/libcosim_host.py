@@ -23,7 +23,9 @@ import shutil
 import tempfile
 
 from . import ssp as sspfile
-from .recording import Recorder, experiment_of, output_stride, recorded_outputs, result_meta
+from .interrupt import FLAG, Interrupted, watch
+from .recording import (Recorder, check_record, experiment_of, output_stride, recorded_outputs,
+                        result_meta)
 from .results import Result
 
 MASTER = "libcosim"
@@ -32,9 +34,7 @@ MASTER = "libcosim"
 def run_libcosim(ssp_path, stop_time=None, record=None, output_interval=None,
                  stream_to=None) -> Result:
     """The .ssp on libcosim (libcosimpy), its output aligned to the runner's :class:`Result`."""
-    from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.WARNING)  # its debug log prints every FMI library call
 
@@ -42,6 +42,14 @@ def run_libcosim(ssp_path, stop_time=None, record=None, output_interval=None,
     structure = sspfile.read_ssp(ssp_path)
     t0, h, n = experiment_of(structure, stop_time=stop_time)
     stride = output_stride(h, output_interval)
+    check_record(n, stride, len(recorded_outputs(structure, record)), stream_to, h)
+    with watch():
+        return _run(ssp_path, structure, t0, h, n, stride, record, stream_to)
+
+
+def _run(ssp_path, structure, t0, h, n, stride, record, stream_to):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
     folder = tempfile.mkdtemp(prefix="deasense_libcosim_")
     saved = os.environ.get("TMPDIR")
     os.environ["TMPDIR"] = folder
@@ -56,10 +64,10 @@ def run_libcosim(ssp_path, stop_time=None, record=None, output_interval=None,
         by_slave = {}
         for j, (c, v) in enumerate(recorded):
             by_slave.setdefault(c, []).append((j, refs[c][v]))
-        rec = Recorder([f"{c}.{v}" for c, v in recorded], t0, h, n, stride, stream_to)
         meta = result_meta(MASTER, structure.name, t0, h, n, stride,
                            {c: dict(comp.parameters) for c, comp in structure.components.items()},
                            first_row="NaN: libcosim's observer has no sample before the first step")
+        rec = Recorder([f"{c}.{v}" for c, v in recorded], t0, h, n, stride, stream_to, meta=meta)
         try:
             def sample(row):
                 for c, items in by_slave.items():
@@ -70,6 +78,11 @@ def run_libcosim(ssp_path, stop_time=None, record=None, output_interval=None,
             rec.row()[:] = float("nan")   # the observer has no sample before the first step
             # The first step() initializes the slaves; the values after it are at t0 + h.
             for k in range(n):
+                if FLAG[0]:
+                    rec.close(meta)
+                    raise Interrupted(FLAG[0], t0 + k * h, t0 + n * h,
+                                      kept=[os.fspath(stream_to)] if stream_to else (),
+                                      partial=None if stream_to else rec.result(meta))
                 if not execution.step():
                     raise RuntimeError(f"libcosim failed at step {k} (t = {t0 + k * h:.9g} s)")
                 if (k + 1) % stride == 0:

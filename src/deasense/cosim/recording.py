@@ -10,13 +10,18 @@ facts from here, so they agree on them by construction:
 * :func:`recorded_outputs`: the SSD's Real output connectors, then the extra ``record`` names;
 * :func:`output_stride`: the output interval as a whole number of steps;
 * :func:`result_meta`: the one layout of ``Result.meta``;
+* :func:`check_record`: a record that would not fit in memory (or on the disk it streams
+  to) refused before anything runs, naming the way out;
 * :class:`Recorder`: one row every ``stride`` steps, kept in memory or streamed to a
-  .npz/.csv file in chunks (memory flat whatever the length of the run).
+  raw .f64, .npz or .csv file (memory flat whatever the length of the run; flushed at
+  least once per second of wall time, so a killed run leaves its rows readable).
 """
 from __future__ import annotations
 
 import math
 import os
+import shutil
+import time as _time
 
 import numpy as np
 
@@ -25,6 +30,22 @@ from .results import Result, RowWriter
 
 #: Rows buffered before a streamed chunk is written (x ~20 signals x 8 bytes: ~1.6 MB).
 CHUNK_ROWS = 10000
+
+#: [s] of wall time between two flushes of a stream at most (what a kill can lose).
+FLUSH_SECONDS = 0.5
+
+#: Fraction of the available memory a record kept in memory may take.
+MEMORY_FRACTION = 0.8
+
+
+def _number(value, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} {value!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{what} {value!r} is not a finite number of seconds")
+    return x
 
 
 def merge_parameters(structure, parameter_set=None, parameters=None):
@@ -48,19 +69,91 @@ def merge_parameters(structure, parameter_set=None, parameters=None):
 def experiment_of(structure, start_time=None, stop_time=None, step_size=None):
     """``(t0, h, n)``: start [s], fixed step [s] and number of steps of a run."""
     exp = structure.experiment
-    t0 = exp.start_time if start_time is None else float(start_time)
-    t1 = exp.stop_time if stop_time is None else float(stop_time)
-    h = exp.step_size if step_size is None else float(step_size)
-    if t1 is None or h is None:
+    if (stop_time if stop_time is not None else exp.stop_time) is None or \
+            (step_size if step_size is not None else exp.step_size) is None:
         raise ValueError("stop time and step size are neither given nor in the SSD's DefaultExperiment")
-    if not (h > 0 and t1 > t0):
-        raise ValueError(f"invalid experiment: start {t0}, stop {t1}, step {h}")
+    t0 = _number(exp.start_time if start_time is None else start_time, "start time")
+    t1 = _number(exp.stop_time if stop_time is None else stop_time, "stop time")
+    h = _number(exp.step_size if step_size is None else step_size, "step size")
+    if not h > 0:
+        raise ValueError(f"step size {h!r} must be a positive number of seconds")
+    if not t1 > t0:
+        raise ValueError(f"stop time {t1:g} s must be after the start time {t0:g} s")
+    if (t1 - t0) / h > MAX_STEPS:
+        raise ValueError(f"stop time {t1:g} s: {(t1 - t0) / h:.3g} steps of {h:g} s, more than "
+                         f"the {MAX_STEPS:.3g} a run can count exactly")
     n = int(round((t1 - t0) / h))
     if n < 1 or abs(n * h - (t1 - t0)) > 1e-9 * max(1.0, abs(t1)):
         # fixed step only: the estimator cannot take a shorter last step
         raise ValueError(f"the run from {t0:g} s to {t1:g} s is not a whole number of "
                          f"{h:g} s communication steps")
     return t0, h, n
+
+
+#: Steps a run may take: time t0 + k h stays exact in float64 far below 2**53.
+MAX_STEPS = 2.0 ** 48
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if nbytes < 1000 or unit == "PB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1000.0
+    return f"{nbytes:.3g} PB"
+
+
+def check_record(n: int, stride: int, width: int, stream_to=None, h: float | None = None,
+                 memory: int | None = None) -> None:
+    """Refuse a record that would not fit: in memory (kept) or on the disk (streamed).
+
+    ``n`` steps, one row every ``stride`` steps of ``width`` signals plus time, 8 bytes a
+    value.  Kept in memory it may take :data:`MEMORY_FRACTION` of :func:`available_memory`
+    (or ``memory`` bytes); the message names the alternatives (``stream_to`` /
+    ``--stream``, ``output_interval`` / ``--output-interval``).  Streamed, it must fit on
+    the free space of the target's file system (CSV counted at 25 bytes a value).
+    """
+    rows = n // stride + 1
+    if stream_to is None:
+        need = rows * width * 8.0
+        have = available_memory() if memory is None else memory
+        if have is not None and need > MEMORY_FRACTION * have:
+            every = f"{stride * h:g} s" if h else f"{stride} steps"
+            raise ValueError(f"the run's record ({rows:.4g} rows of {width} signals, one every "
+                             f"{every}: {_size(need)}) would not fit in memory ({_size(have)} "
+                             f"available): stream it to a file (stream_to=, --stream FILE) or "
+                             f"record less often (output_interval=, --output-interval SECONDS)")
+        return
+    path = os.path.abspath(os.fspath(stream_to))
+    need = rows * (width + 1) * (25.0 if path.endswith(".csv") else 8.0)
+    folder = os.path.dirname(path)
+    while folder and not os.path.isdir(folder):
+        folder = os.path.dirname(folder)
+    try:
+        free = shutil.disk_usage(folder or ".").free
+    except OSError:
+        return
+    if path.endswith(".npz"):
+        need *= 1.5                 # the raw stream, then the archive made from it
+    if need > free:
+        raise ValueError(f"the streamed record ({rows:.4g} rows of {width} signals: "
+                         f"{_size(need)}) would not fit on the disk of {path} ({_size(free)} "
+                         f"free): record less often (output_interval=, --output-interval "
+                         f"SECONDS) or a shorter run")
 
 
 def recorded_outputs(structure, record=None, has_variable=None) -> list[tuple[str, str]]:
@@ -85,9 +178,14 @@ def output_stride(h: float, output_interval=None) -> int:
     """The output interval [s] as a whole number of steps of ``h`` (None: every step)."""
     if output_interval is None:
         return 1
-    dt = float(output_interval)
+    try:
+        dt = float(output_interval)
+    except (TypeError, ValueError):
+        dt = math.nan
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"output interval {output_interval!r} must be a positive number of seconds")
+    if dt / h > MAX_STEPS:
+        raise ValueError(f"output interval {dt:g} s is longer than any run can be")
     m = int(round(dt / h))
     if m < 1 or abs(m * h - dt) > 1e-9 * dt:
         raise ValueError(f"output interval {dt:g} s is not a whole number of {h:g} s communication "
@@ -110,22 +208,27 @@ class Recorder:
     """Rows of ``width`` signals at steps k = 0, stride, 2 stride, ... <= n, time t0 + k h.
 
     In memory (default) the rows go into one preallocated array.  With ``stream_to``
-    (a path ending in .npz or .csv) they go into a buffer of ``chunk_rows`` rows that
-    is written to the file whenever it fills, so memory stays flat; :meth:`close`
-    writes the rest and the metadata.
+    (a path ending in .f64, .npz or .csv: :mod:`.results`) they go into a buffer of
+    ``chunk_rows`` rows that is written to the file whenever it fills or
+    :data:`FLUSH_SECONDS` of wall time have passed, so memory stays flat and a killed run
+    loses at most that last second; :meth:`close` writes the rest and the metadata
+    (``complete``: whether the stop time was reached, ``time_reached``).
 
     A master calls :meth:`row` for each recorded point (the returned array is the row to
-    fill in place) and :meth:`result` / :meth:`close` at the end.
+    fill in place) and :meth:`result` / :meth:`close` at the end.  ``meta``: the run's
+    metadata as known at the start, written into a raw stream's header at once (what a
+    kill leaves).
     """
 
     def __init__(self, names, t0: float, h: float, n: int, stride: int = 1, stream_to=None,
-                 chunk_rows: int = CHUNK_ROWS):
+                 chunk_rows: int = CHUNK_ROWS, meta: dict | None = None):
         self.names = list(names)
         self.t0, self.h, self.n, self.stride = t0, h, n, stride
         self.width = len(self.names)
         self.count = 0                   # rows recorded so far
         self.total = n // stride + 1
         self.path = None if stream_to is None else os.fspath(stream_to)
+        check_record(n, stride, self.width, stream_to, h)
         if self.path is None:
             # column-major: the result's signals are contiguous views of this one buffer,
             # no copy at the end (a copy doubled the peak memory of long runs)
@@ -133,15 +236,17 @@ class Recorder:
             self._writer = None
         else:
             self._buf = np.empty((min(chunk_rows, self.total), self.width))
-            self._writer = RowWriter(self.path, ["time"] + self.names)
+            self._writer = RowWriter(self.path, ["time"] + self.names,
+                                     self._stamp(meta or {}) if meta is not None else None)
         self._fill = 0                   # rows in the buffer (streaming)
+        self._due = _time.monotonic() + FLUSH_SECONDS
 
     def row(self) -> np.ndarray:
         """The next row to fill (its time is t0 + count * stride * h)."""
         if self.path is None:
             r = self._buf[self.count]
         else:
-            if self._fill == self._buf.shape[0]:
+            if self._fill == self._buf.shape[0] or _time.monotonic() >= self._due:
                 self._flush()
             r = self._buf[self._fill]
             self._fill += 1
@@ -157,23 +262,40 @@ class Recorder:
             self._writer.write(np.column_stack([self._times(first, self._fill),
                                                 self._buf[:self._fill]]))
             self._fill = 0
+        self._writer.flush()
+        self._due = _time.monotonic() + FLUSH_SECONDS
+
+    @property
+    def complete(self) -> bool:
+        """True once the row at the stop time is recorded."""
+        return self.count >= self.total
+
+    @property
+    def time_reached(self):
+        """[s] time of the last recorded row (None before the first)."""
+        return float(self._times(self.count - 1, 1)[0]) if self.count else None
+
+    def _stamp(self, meta: dict) -> dict:
+        return dict(meta, complete=self.complete, time_reached=self.time_reached)
 
     def result(self, meta: dict) -> Result:
         """The rows so far (in memory), or, streaming, an empty Result pointing at the file."""
         if self.path is None:
             data = self._buf[:self.count]
             return Result(self._times(0, self.count),
-                          {nm: data[:, j] for j, nm in enumerate(self.names)}, meta)
+                          {nm: data[:, j] for j, nm in enumerate(self.names)}, self._stamp(meta))
         if self._writer is not None:
             self._flush()
-        meta = dict(meta, stream={"path": self.path, "rows": self.count})
+        meta = dict(self._stamp(meta), stream={"path": self.path, "rows": self.count})
         return Result(np.empty(0), {nm: np.empty(0) for nm in self.names}, meta)
 
     def close(self, meta: dict) -> None:
         """Streaming: write the last rows and the metadata, close the file (idempotent)."""
         if self._writer is not None:
             self._flush()
-            self._writer.close(dict(meta, stream={"path": self.path, "rows": self.count}))
+            self._writer.close(dict(self._stamp(meta), stream={"path": self.path,
+                                                               "rows": self.count}),
+                               self.complete)
             self._writer = None
 
     def abort(self) -> None:

@@ -27,6 +27,11 @@ What it does, and how it differs from ``fmpy.ssp.simulation.simulate_ssp``:
   number of steps; the FMUs still step every ``h``); ``stream_to=path`` (.npz or
   .csv) writes the rows to that file in chunks, so memory stays flat whatever the
   length of the run (:mod:`.recording`).
+* **Interrupts**: from construction to :meth:`CoSimulation.close`, SIGINT (Ctrl-C) and
+  SIGTERM only set a flag (:mod:`.interrupt`), looked at once per step: the run stops at
+  the next communication point, the FMUs are terminated and freed, the temporary folder
+  removed, a stream closed (marked ``complete = false``), and
+  :class:`~deasense.cosim.interrupt.Interrupted` is raised (never a model failure).
 * **Untrusted archives**: the SSD is validated against the SSP schema, sources must
   stay inside the archive, sizes are limited, and every temporary file is named by
   a counter (``component0.fmu``, ``component0/``) inside one temporary folder that
@@ -34,6 +39,8 @@ What it does, and how it differs from ``fmpy.ssp.simulation.simulate_ssp``:
 """
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import shutil
 import sys
@@ -45,8 +52,9 @@ from ctypes import byref, c_double, c_uint
 import numpy as np
 
 from . import ssp as sspfile
-from .recording import (Recorder, experiment_of, merge_parameters, output_stride,  # noqa: F401
-                        recorded_outputs, result_meta)
+from .interrupt import FLAG, Interrupted, watch
+from .recording import (Recorder, check_record, experiment_of, merge_parameters,  # noqa: F401
+                        output_stride, recorded_outputs, result_meta)
 from .results import Result
 
 MASTER = "deasense runner (Jacobi, fmpy FMU2Slave)"
@@ -140,12 +148,19 @@ class _Slave:
         v = self.variables.get(var)
         if v is None:
             raise ValueError(f"{self.name} has no variable {var!r}")
+        if v.type in ("Real", "Integer", "Enumeration"):
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{self.name}.{var}: {value!r} is not a number") from None
+            if not math.isfinite(x):
+                raise ValueError(f"{self.name}.{var}: {value!r} is not a finite number")
         if v.type == "Real":
-            self.fmu.setReal([v.valueReference], [float(value)])
+            self.fmu.setReal([v.valueReference], [x])
         elif v.type in ("Integer", "Enumeration"):
-            if float(value) != int(value):
+            if x != int(x):
                 raise ValueError(f"{self.name}.{var} is an Integer; got {value!r}")
-            self.fmu.setInteger([v.valueReference], [int(value)])
+            self.fmu.setInteger([v.valueReference], [int(x)])
         elif v.type == "Boolean":
             self.fmu.setBoolean([v.valueReference], [bool(value)])
         else:
@@ -234,6 +249,14 @@ class CoSimulation:
     ------
     RunError
         an FMU refused a step; carries the FMUs' log messages and the partial result.
+    ValueError
+        a stop time, step or output interval that is not a finite positive number, or a
+        record that would not fit in memory (stream it or record less often), before
+        anything is unpacked.
+    deasense.cosim.interrupt.Interrupted
+        SIGINT or SIGTERM received (between construction and :meth:`close`, signals only
+        set a flag that :meth:`advance` looks at every step); the FMUs are freed by
+        :meth:`close` (the ``with`` block), ``partial`` holds the rows kept in memory.
     """
 
     def __init__(self, ssp_path, *, start_time=None, stop_time=None, step_size=None,
@@ -249,19 +272,36 @@ class CoSimulation:
         self.t0, self.h, self.n = experiment_of(structure, start_time, stop_time, step_size)
         self.stride = output_stride(self.h, output_interval)
         self.values = merge_parameters(structure, parameter_set, parameters)
+        # the record's width is known from the SSD: refuse what cannot fit before unpacking
+        check_record(self.n, self.stride, len(recorded_outputs(structure, record)), stream_to,
+                     self.h)
         self.log = []
         self.k = 0
         self._next = self.stride         # next step to record
         self._rec = None
-        self._workdir = tempfile.mkdtemp(prefix="deasense_run_")
+        self._stream = None if stream_to is None else os.fspath(stream_to)
         self.slaves = {}
+        self._bar = None
+        self._signals = contextlib.ExitStack()
+        self._signals.enter_context(watch())
+        self._workdir = tempfile.mkdtemp(prefix="deasense_run_")
         try:
             self._setup(record, initial_connectors, stream_to)
         except BaseException:
             if self._rec is not None:
                 self._rec.abort()
+            signum = FLAG[0]
             self.close()
+            if signum:     # a step of the setup refused because of the signal: say so
+                raise Interrupted(signum, None, self.t0 + self.n * self.h,
+                                  what="while setting up the FMUs") from None
             raise
+        if FLAG[0]:
+            signum = FLAG[0]
+            self._rec.abort()
+            self.close()
+            raise Interrupted(signum, None, self.t0 + self.n * self.h,
+                              what="while setting up the FMUs")
         self._bar = _Progress(self.n, os.path.basename(self.path)) if progress else None
 
     def _setup(self, record, initial_connectors, stream_to):
@@ -325,7 +365,8 @@ class CoSimulation:
         self._direct = len(self._cols) == width and bool(np.all(self._cols == np.arange(width)))
         self._slices = [(s.out_view, self._offsets[s.name], self._offsets[s.name] + s.n_out)
                         for s in order]
-        self._rec = Recorder(self._names, self.t0, self.h, self.n, self.stride, stream_to)
+        self._rec = Recorder(self._names, self.t0, self.h, self.n, self.stride, stream_to,
+                             meta=self._meta())
         self._record()
         self._calls = [(s.name, s.c, s._set, s._step, s._get, s.in_vr, s.in_buf, s.n_in,
                         s.out_vr, s.out_buf, s.n_out) for s in order]
@@ -351,8 +392,11 @@ class CoSimulation:
         bar = self._bar
         every = bar.every if bar else self.n + 1
         k = self.k
+        flag = FLAG
         try:
             while k < end:
+                if flag[0]:
+                    break
                 t = t0 + k * h
                 for name, c, fset, fstep, fget, ivr, ibuf, ni, ovr, obuf, no in calls:
                     if ni and fset(c, ivr, ni, ibuf) > 1:
@@ -380,6 +424,13 @@ class CoSimulation:
                            self.result(), self.log) from None
         self.k = k
         self._next = nxt
+        if flag[0] and k < end:
+            if bar:
+                bar.stream.write("\n")
+                self._bar = None
+            raise Interrupted(flag[0], self.time, self.t0 + self.n * self.h,
+                              kept=[self._stream] if self._stream else (),
+                              partial=None if self._stream else self.result())
         if bar and self.done:
             bar.close()
             self._bar = None
@@ -404,15 +455,20 @@ class CoSimulation:
         return self._rec.result(self._meta())
 
     def close(self) -> None:
-        if self._rec is not None:
-            self._rec.close(self._meta())
-        for s in self.slaves.values():
-            try:
-                s.close()
-            except Exception:
-                pass
-        self.slaves = {}
-        shutil.rmtree(self._workdir, ignore_errors=True)
+        """Close the stream (its meta says whether the stop time was reached), terminate and
+        free the FMUs, remove the temporary folder, give SIGINT / SIGTERM back; idempotent."""
+        try:
+            if self._rec is not None:
+                self._rec.close(self._meta())
+        finally:
+            for s in self.slaves.values():
+                try:
+                    s.close()
+                except Exception:
+                    pass
+            self.slaves = {}
+            shutil.rmtree(self._workdir, ignore_errors=True)
+            self._signals.close()
 
     def __enter__(self):
         return self

@@ -32,11 +32,15 @@ import tempfile
 
 import numpy as np
 
-from .recording import experiment_of, merge_parameters, output_stride, result_meta
+from .interrupt import FLAG, Interrupted, watch
+from .recording import check_record, experiment_of, merge_parameters, output_stride, result_meta
 from .results import Result
 from .ssp import read_ssp
 
 MASTER = "fmpy.ssp.simulation.simulate_ssp"
+
+#: Memory ``simulate_ssp`` keeps per step (a tuple of Python floats over every connector).
+STOCK_BYTES_PER_STEP = 1024
 
 
 @contextlib.contextmanager
@@ -57,7 +61,13 @@ def private_tempdir(prefix="deasense_stock_"):
 
 def stock_rows(ssp_path, stop_time, step_size, ssv_path, parameters=None, progress=None):
     """``parameters``: ``{"component.variable": value}`` replacing or adding to the .ssv's
-    values; ``progress``: an optional callable ``progress(k, n)`` (every n/200 steps)."""
+    values; ``progress``: an optional callable ``progress(k, n)`` (every n/200 steps).
+
+    SIGINT / SIGTERM stop it at the next step (:mod:`.interrupt`): ``simulate_ssp`` has no
+    callback, so its ``do_step`` is wrapped for the length of the call (also what counts
+    the steps for ``progress``), and the FMUs it instantiated are freed here, since it
+    would leave them behind on an exception.
+    """
     from fmpy.ssp import simulation
     from fmpy.ssp.ssd import Parameter, read_ssv
     read_ssp(ssp_path)                       # the archive rules, before fmpy opens it
@@ -65,28 +75,38 @@ def stock_rows(ssp_path, stop_time, step_size, ssv_path, parameters=None, progre
     if parameters:
         pset.parameters = [p for p in pset.parameters if p.name not in parameters]
         pset.parameters += [Parameter(name=k, value=v) for k, v in parameters.items()]
-    if progress is None:
-        with private_tempdir():
-            return simulation.simulate_ssp(str(ssp_path), stop_time=stop_time, step_size=step_size,
-                                           parameter_set=pset)
-    # simulate_ssp has no callback: count its do_step calls (one per component and step)
     n, per_step = int(round(stop_time / step_size)), len(read_ssp(ssp_path).components)
-    every, calls, do_step = max(n // 200, 1) * per_step, [0], simulation.do_step
+    every = max(n // 200, 1) * per_step
+    calls, do_step, instantiate = [0], simulation.do_step, simulation.instantiate_fmu
+    components = []
 
     def counted(component, time, h):
+        if FLAG[0]:
+            raise Interrupted(FLAG[0], time, stop_time)
         do_step(component, time, h)
         calls[0] += 1
-        if calls[0] % every == 0 and calls[0] // per_step < n:   # n itself once, at the end
-            progress(calls[0] // per_step, n)
+        if progress is not None and calls[0] % every == 0 and calls[0] // per_step < n:
+            progress(calls[0] // per_step, n)     # n itself once, at the end
 
-    simulation.do_step = counted
+    def instantiated(component, *args, **kwargs):
+        components.append(component)
+        return instantiate(component, *args, **kwargs)
+
+    simulation.do_step, simulation.instantiate_fmu = counted, instantiated
     try:
-        with private_tempdir():
-            rows = simulation.simulate_ssp(str(ssp_path), stop_time=stop_time, step_size=step_size,
-                                           parameter_set=pset)
+        with watch(), private_tempdir():
+            try:
+                rows = simulation.simulate_ssp(str(ssp_path), stop_time=stop_time,
+                                               step_size=step_size, parameter_set=pset)
+            except BaseException:
+                for component in components:
+                    with contextlib.suppress(Exception):
+                        simulation.free_fmu(component)
+                raise
     finally:
-        simulation.do_step = do_step
-    progress(n, n)
+        simulation.do_step, simulation.instantiate_fmu = do_step, instantiate
+    if progress is not None:
+        progress(n, n)
     return rows
 
 
@@ -100,6 +120,9 @@ def run_stock(ssp_path, stop_time, step_size, ssv_path, parameters=None, progres
     structure = read_ssp(ssp_path)
     t0, h, n = experiment_of(structure, 0.0, stop_time, step_size)
     stride = output_stride(h, output_interval)
+    # simulate_ssp keeps a tuple of every connector per step (~1 kB here): the memory of a
+    # full-rate record whatever the output interval
+    check_record(n, 1, max(STOCK_BYTES_PER_STEP // 8, 1), None, h)
     rows = stock_rows(ssp_path, stop_time, step_size, ssv_path, parameters, progress)[:n]
     keep = slice(stride - 1, n, stride)
     names = [nm for nm in rows.dtype.names if nm != "time"]
@@ -107,5 +130,6 @@ def run_stock(ssp_path, stop_time, step_size, ssv_path, parameters=None, progres
     values = merge_parameters(structure, ssv_path, parameters)
     return Result(time, {nm: np.asarray(rows[nm], dtype=float)[keep] for nm in names},
                   result_meta(MASTER, structure.name, 0.0, step_size, n, stride, values,
+                              complete=True, time_reached=float(time[-1]) if len(time) else None,
                               first_row="t0 + output interval (the stock master records no "
                                         "row after initialization)"))

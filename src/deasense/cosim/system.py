@@ -13,7 +13,8 @@ from __future__ import annotations
 import os
 
 from . import ssp as sspfile
-from .recording import (Recorder, experiment_of, merge_parameters, output_stride,
+from .interrupt import FLAG, Interrupted, watch
+from .recording import (Recorder, check_record, experiment_of, merge_parameters, output_stride,
                         recorded_outputs, result_meta)
 from .results import Result
 
@@ -49,11 +50,25 @@ output_interval, stream_to
     -------
     Result
         the same layout as :func:`deasense.cosim.runner.run_ssp`.
+
+    Raises
+    ------
+    deasense.cosim.interrupt.Interrupted
+        SIGINT or SIGTERM during the run: it stops at the next communication point, a
+        stream is closed (``complete = false``); ``partial`` holds the rows kept in memory.
     """
     structure = sspfile.read_ssp(os.fspath(ssp_path))
     t0, h, n = experiment_of(structure, start_time, stop_time, step_size)
     stride = output_stride(h, output_interval)
     values = merge_parameters(structure, parameter_set, parameters)
+    check_record(n, stride, len(recorded_outputs(structure, record)), stream_to, h)
+    with watch():
+        return _run(structure, ssp_path, t0, h, n, stride, values, record, initial_connectors,
+                    stream_to, progress)
+
+
+def _run(structure, ssp_path, t0, h, n, stride, values, record, initial_connectors, stream_to,
+         progress):
     classes = core_classes()
     cores = {}
     for name, comp in structure.components.items():
@@ -69,8 +84,9 @@ output_interval, stream_to
         inputs[b][bc] = getattr(cores[a], ac) if initial_connectors == "outputs" else 0.0
     recorded = recorded_outputs(structure, record, lambda c, v: hasattr(cores[c], v))
     getters = [(cores[c], v) for c, v in recorded]
-    rec = Recorder([f"{c}.{v}" for c, v in recorded], t0, h, n, stride, stream_to)
     meta = result_meta(MASTER, structure.name, t0, h, n, stride, values)
+    rec = Recorder([f"{c}.{v}" for c, v in recorded], t0, h, n, stride, stream_to, meta=meta)
+    flag = FLAG
     try:
         rec.row()[:] = [getattr(core, v) for core, v in getters]
         # inputs[name] holds the core's inputs in INPUTS order (built so above)
@@ -81,6 +97,11 @@ output_interval, stream_to
         for k in range(n):
             if progress is not None and k % every == 0 and k:
                 progress(k, n)
+            if flag[0]:
+                rec.close(meta)
+                raise Interrupted(flag[0], t0 + k * h, t0 + n * h,
+                                  kept=[os.fspath(stream_to)] if stream_to is not None else (),
+                                  partial=None if stream_to is not None else rec.result(meta))
             t = t0 + k * h
             for step, ins in order:
                 step(t, h, *ins.values())
