@@ -14,15 +14,32 @@ import time
 
 import pytest
 
-from deasense.analysis.accuracy import error_figures
+from deasense.analysis.accuracy import SETTLE_TIME, error_figures
+from deasense.analysis.sweep_plots import plot_sweep
+from deasense.cosim import sweep as sweepmod
 from deasense.cosim.parallel import imap
 from deasense.cosim.runner import run_ssp
 from deasense.cosim.sweep import (COLUMNS_AFTER, Grid, file_digest, grid_points, parse_grid,
-                                  point_key, read_csv, run_point, run_sweep)
+                                  point_key, read_csv, run_point)
 from deasense.cosim.system import run_system
 
 STOP = 0.4
 FIGS = ("mean", "rms", "peak", "stroke_mm")
+
+
+
+def table_iv(result):
+    """The Table IV figures as the sweep's metrics (what the command line passes)."""
+    e = error_figures(result)
+    return {"mean": e.mean, "rms": e.rms, "peak": abs(e.peak), "peak_signed": e.peak,
+            "stroke_mm": e.stroke * 1e3, "samples": e.samples}
+
+
+def run_sweep(*args, **kwargs):
+    kwargs.setdefault("metrics", table_iv)
+    kwargs.setdefault("settle_time", SETTLE_TIME)
+    kwargs.setdefault("plot", plot_sweep)
+    return sweepmod.run_sweep(*args, **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +82,6 @@ def test_grid_values_and_order():
 
 
 def test_plots_of_one_two_and_three_grids_mark_failed_points(tmp_path):
-    from deasense.cosim.sweep import plot_sweep
     grids = [parse_grid("estimator.mu=0.6,0.7"), parse_grid("estimator.tau_f=0,1e-4,2.5e-4"),
              parse_grid("amplifier.seed=1,2")]
     for k in (1, 2, 3):
@@ -169,9 +185,11 @@ def test_failed_point_is_recorded_resume_skips_done_points(sine, tmp_path, capsy
     assert (retried.ran, retried.reused) == (1, 2) and retried.rows[2]["status"] == "error"
     # the stop time as given or as the SSD's default is the same point; another is another
     d = file_digest(sine)
-    assert point_key(d, "cores", 10.0, {"estimator.mu": 0.7}) != \
-        point_key(d, "cores", STOP, {"estimator.mu": 0.7}) != \
-        point_key(d, "runner", STOP, {"estimator.mu": 0.7})
+    assert len({point_key(d, "cores", 10.0, {"estimator.mu": 0.7}),
+                point_key(d, "cores", STOP, {"estimator.mu": 0.7}),
+                point_key(d, "runner", STOP, {"estimator.mu": 0.7}),
+                point_key(d, "runner", STOP, {"estimator.mu": 0.7}, metrics="other"),
+                point_key(d, "runner", STOP, {"estimator.mu": 0.7}, settle_time=0.1)}) == 5
     default = run_sweep(sine, [parse_grid("estimator.mu=5")], tmp_path, master="cores",
                         progress=False)  # mu = 5 is recorded for 0.4 s, not for the default
     assert default.ran == 1 and default.rows[0]["status"] == "error"
@@ -222,7 +240,9 @@ def _slow_square(x):
 @pytest.fixture
 def scheduler_and_two_workers(tmp_path):
     """`dask scheduler` and two `dask worker`s as separate processes, on 127.0.0.1 only."""
-    env = dict(os.environ)
+    # the workers import this file for its metrics function (Dask ships it by reference)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [os.path.dirname(os.path.abspath(__file__))] + sys.path))
     sched_file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
                                "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -267,6 +287,7 @@ def test_external_scheduler_with_two_worker_processes(sine, scheduler_and_two_wo
     grids = [parse_grid("estimator.mu=0.6,0.8"), parse_grid("amplifier.seed=1,2")]
     s = run_sweep(sine, grids, tmp / "out", stop_time=STOP, master="cores", scheduler=address,
                   progress=False)
+    assert [r["error"] for r in s.rows] == [""] * 4
     assert figures(s.rows) == [plain(sine, p) for p in grid_points(grids)]
     assert json.loads(s.files["json"].read_text())["cluster"] == {"scheduler": address}
     pids = {json.loads(p.read_text())["worker"]["pid"] for p in (tmp / "out" / "points").glob("*")}

@@ -1,18 +1,22 @@
-"""Parameter sweeps: a grid of runs of one .ssp on a Dask cluster, with Table IV figures.
+"""Parameter sweeps: a grid of runs of one .ssp on a Dask cluster, each scored by a metrics function.
 
     from deasense.cosim.sweep import parse_grid, run_sweep
     sweep = run_sweep("ssp/Sine0p5Hz.ssp",
                       [parse_grid("estimator.mu=0.6,0.7,0.8"),
                        parse_grid("estimator.tau_f=0,250e-6,500e-6")],
-                      out="results/sweep-mu-tau", stop_time=4.0, workers=2)
+                      out="results/sweep-mu-tau", stop_time=4.0, workers=2,
+                      metrics=figures, settle_time=0.05, plot=plot_sweep)
     sweep.rows        # one dict per point, in grid order
-    sweep.files       # sweep.csv, sweep.parquet, sweep.json, sweep.png
+    sweep.files       # sweep.csv, sweep.parquet, sweep.json, sweep.png (with plot=)
 
 Each point of the Cartesian product of the grids is one run of the ``.ssp`` with those
 ``component.variable`` overrides (``master="runner"``: :func:`deasense.cosim.runner.run_ssp`
 over FMI; ``"cores"``: :func:`deasense.cosim.system.run_system`, the same numbers without
-FMI), evaluated with :func:`deasense.analysis.accuracy.error_figures`, the function behind
-``deasense table``.
+FMI), scored by the ``metrics`` function the caller passes (``metrics(result) -> dict``
+with at least ``mean``, ``rms``, ``peak`` and ``stroke_mm``: the command line passes the
+Table IV figures of :mod:`deasense.analysis.accuracy`; this layer computes none itself).
+The figure is drawn by the ``plot`` function the caller passes
+(:func:`deasense.analysis.sweep_plots.plot_sweep`).
 
 Why the results do not depend on the cluster
     A point's record is a function of the ``.ssp``'s bytes, the master, the stop time and
@@ -23,10 +27,11 @@ Why the results do not depend on the cluster
     workers give byte-identical figure columns.
 
 Resume
-    Each point's record is written, atomically (temporary file + ``os.replace``), to
+    Each point's record is written, whole or not at all (:mod:`deasense.files`), to
     ``OUT/points/<key>.json`` as soon as it arrives, where ``key`` hashes everything its
     figures depend on (the ``.ssp``'s SHA-256, master, stop time, settling time, the
-    parameters; for the cores master also the installed cores' source).  Running the same
+    metrics function's name, the parameters; for the cores master also the installed
+    cores' source).  Running the same
     sweep again skips every point with a record; a changed ``.ssp`` or grid gives new keys
     and reuses what still applies.
 
@@ -35,9 +40,24 @@ Failures
     computed) is caught on the worker and recorded with ``status = "error"`` and its
     message.  A worker process that dies (a crash inside an FMU, the OOM killer) is
     detected by Dask; the point is tried once more on another worker and then recorded
-    with ``status = "crashed"``.  The sweep goes on either way.  On resume, crashed points
-    are run again (a crash may be the machine's fault); errors only with
-    ``retry_failed=True`` (they are deterministic).
+    with ``status = "crashed"``.  A point that runs longer than ``point_timeout`` seconds
+    (default :func:`default_point_timeout`: 60 s + 30 s per simulated second, some 25
+    times what a point of the runner takes on a loaded machine) is recorded with
+    ``status = "timeout"``, its task cancelled and its worker process restarted (a thread
+    cannot be stopped; its process can).  The sweep goes on either way.  On resume,
+    crashed points are run again (a crash may be the machine's fault); errors and
+    timeouts only with ``retry_failed=True`` (they are deterministic).
+
+Interrupts
+    SIGINT (Ctrl-C) or SIGTERM on the client stops the sweep within a fraction of a
+    second: no new point starts, the running ones are cancelled and the cluster (a
+    LocalCluster) shut down, the finished points stay stored, the table is written with
+    the rest ``pending``, and :class:`~deasense.cosim.interrupt.Interrupted` is raised;
+    running the same sweep again goes on from there.
+
+One sweep at a time per folder
+    ``out`` is locked (:func:`deasense.files.lock_folder`) for the length of the sweep: a
+    second sweep into the same folder is refused with :class:`deasense.files.FolderInUse`.
 
 The ``.ssp`` reaches the workers as bytes (a worker plugin, also given to workers that join
 later), so workers on other machines need the package installed but no copy of the
@@ -58,13 +78,14 @@ import os
 import platform
 import socket
 import sys
-import tempfile
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from distributed.diagnostics.plugin import WorkerPlugin
+
+from ..files import atomic_write, lock_folder
+from .interrupt import FLAG, Interrupted, watch
 
 #: Version of the point record; part of every key, so a change of layout re-runs points.
 SCHEMA = 1
@@ -74,6 +95,16 @@ MASTERS = ("runner", "cores")
 #: The table's figure columns, after the grid's ``component.variable`` columns.
 FIGURES = ("mean", "rms", "peak")
 COLUMNS_AFTER = FIGURES + ("wall_s", "stroke_mm", "status", "error")
+
+#: The default per-point timeout: this many seconds, plus the next per simulated second.
+POINT_TIMEOUT_BASE = 60.0
+POINT_TIMEOUT_PER_SECOND = 30.0
+
+#: [s] how often the client looks at the points (done, over their time, a signal).
+POLL_SECONDS = 0.2
+
+#: Statuses ``retry_failed`` runs again (crashed points are always run again).
+RETRIED = ("error", "timeout")
 
 VERSION_PACKAGES = ("deasense", "numpy", "fmpy", "pythonfmu", "dask", "distributed", "pyarrow")
 
@@ -174,11 +205,24 @@ def core_fingerprint() -> str:
     return h.hexdigest()[:16]
 
 
-def point_key(ssp_digest: str, master: str, stop_time, parameters: dict, core=None) -> str:
+def default_point_timeout(stop_time: float) -> float:
+    """[s] of wall time a point may run by default: :data:`POINT_TIMEOUT_BASE` +
+    :data:`POINT_TIMEOUT_PER_SECOND` per simulated second (360 s for a 10 s run; the
+    runner takes ~1.2 s per simulated second on a loaded 2-core machine, the cores
+    master ~0.4 s)."""
+    return POINT_TIMEOUT_BASE + POINT_TIMEOUT_PER_SECOND * float(stop_time)
+
+
+def metrics_name(metrics) -> str:
+    """The identity of a metrics function in the point keys: ``module.qualname``."""
+    return f"{getattr(metrics, '__module__', '?')}.{getattr(metrics, '__qualname__', repr(metrics))}"
+
+
+def point_key(ssp_digest: str, master: str, stop_time, parameters: dict, core=None,
+              metrics: str = "", settle_time: float = 0.0) -> str:
     """What a point's figures depend on, hashed: the name of its record file."""
-    from ..analysis.accuracy import SETTLE_TIME
     ident = {"schema": SCHEMA, "ssp": ssp_digest, "master": master, "stop_time": stop_time,
-             "settle_time": SETTLE_TIME, "core": core,
+             "settle_time": settle_time, "metrics": metrics, "core": core,
              "parameters": sorted([k, v] for k, v in parameters.items())}
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:24]
 
@@ -222,13 +266,13 @@ def _one_line(exc: BaseException) -> str:
 
 
 def run_point(task: dict) -> dict:
-    """One point, on a worker: run, Table IV figures, never raises (errors are recorded).
+    """One point, on a worker: run, its figures, never raises (errors are recorded).
 
     ``task``: ``ssp`` (the client's absolute path), ``ssp_sha256``, ``master``,
     ``stop_time``, ``parameters`` ({``component.variable``: value}), ``core`` (the client's
-    :func:`core_fingerprint` for the cores master).
+    :func:`core_fingerprint` for the cores master), ``metrics`` (``metrics(result) ->
+    dict`` of the figures, at least ``mean``, ``rms``, ``peak``, ``stroke_mm``).
     """
-    from ..analysis.accuracy import error_figures
     t = time.perf_counter()
     record = {"status": "ok", "error": ""}
     try:
@@ -245,10 +289,11 @@ def run_point(task: dict) -> dict:
             result = run_ssp(path, stop_time=task["stop_time"], parameters=task["parameters"])
         else:
             raise ValueError(f"unknown master {task['master']!r} (one of {', '.join(MASTERS)})")
-        e = error_figures(result)
-        # peak as Table IV prints it: the magnitude of the largest error
-        record.update(mean=e.mean, rms=e.rms, peak=abs(e.peak), peak_signed=e.peak,
-                      stroke_mm=e.stroke * 1e3, samples=e.samples)
+        figures = dict(task["metrics"](result))
+        missing = [c for c in FIGURES + ("stroke_mm",) if c not in figures]
+        if missing:
+            raise ValueError(f"the metrics function returned no {', '.join(missing)}")
+        record.update({k: v for k, v in figures.items() if k not in ("status", "error")})
     except Exception as exc:  # recorded, and the sweep goes on
         record.update(status="error", error=_one_line(exc))
     record["wall_s"] = time.perf_counter() - t
@@ -264,18 +309,7 @@ def _deasense_version():
 
 # ---- the store ----------------------------------------------------------------------------
 def _write_atomic(path: Path, data: bytes) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, data)   # whole or not at all, mode from the umask
 
 
 def _load_record(path: Path):
@@ -289,7 +323,7 @@ def _load_record(path: Path):
 def _needs_run(record, retry_failed: bool) -> bool:
     if record is None or record["status"] == "crashed":
         return True
-    return record["status"] == "error" and retry_failed
+    return record["status"] in RETRIED and retry_failed
 
 
 # ---- the sweep ----------------------------------------------------------------------------
@@ -388,9 +422,9 @@ def _validate(structure, names):
                              f"(parameters: {', '.join(params)})")
 
 
-def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
-              scheduler=None, parameters=None, retry_failed=False, progress=True,
-              plot=True, point_function=None) -> SweepResult:
+def run_sweep(ssp, grids, out, *, metrics, settle_time=0.0, stop_time=None, master="runner",
+              workers=None, scheduler=None, parameters=None, retry_failed=False, progress=True,
+              plot=None, point_function=None, point_timeout=None) -> SweepResult:
     """Run every point of ``grids`` (a list of :class:`Grid`) on Dask; write ``out``.
 
     Parameters
@@ -402,7 +436,15 @@ def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
     out : path
         folder of ``sweep.csv``, ``sweep.parquet``, ``sweep.json``, ``sweep.png`` and the
         per-point records ``points/<key>.json``; a second call with the same ``out``
-        resumes.
+        resumes.  Locked while the sweep runs (a second sweep into it: FolderInUse).
+    metrics : callable
+        ``metrics(result) -> dict`` run on the worker for each point: the figure columns
+        ``mean``, ``rms``, ``peak``, ``stroke_mm`` (more keys are kept in the point's
+        record).  A module-level function (Dask ships it by reference); its
+        ``module.qualname`` is part of the point keys.
+    settle_time : float, s
+        the start of each run the metrics leave out: the runs must be longer; part of the
+        point keys.
     stop_time : float, s
         every run's stop time (default: the SSD's DefaultExperiment).
     master : "runner" | "cores"
@@ -414,17 +456,37 @@ def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
     parameters : dict
         ``component.variable`` overrides applied to every point.
     retry_failed : bool
-        also run again the points recorded with an error (crashed points always are).
+        also run again the points recorded with an error or a timeout (crashed points
+        always are).
+    plot : callable, optional
+        ``plot(grids, rows, path, title) -> path`` drawing ``sweep.png``
+        (:func:`deasense.analysis.sweep_plots.plot_sweep`); None: no figure.
     point_function : callable
         what a worker runs for a point (default :func:`run_point`); same task and record.
+    point_timeout : float, s, optional
+        wall time a point may run before it is recorded with status ``timeout`` and its
+        worker restarted; default :func:`default_point_timeout` (60 s + 30 s per simulated
+        second); ``math.inf``: no limit.  Counted from when the point starts on a worker
+        (the scheduler's view, polled every :data:`POLL_SECONDS`).
+
+    Raises
+    ------
+    deasense.cosim.interrupt.Interrupted
+        SIGINT / SIGTERM: finished points kept, the table written (the rest pending), the
+        cluster shut down; ``kept`` names the files.
+    deasense.files.FolderInUse
+        another sweep runs into ``out``.
     """
-    from ..analysis.accuracy import SETTLE_TIME
     from . import ssp as sspfile
     from .parallel import connect, default_jobs
     from .runner import experiment_of
 
     if master not in MASTERS:
         raise ValueError(f"unknown master {master!r} (one of {', '.join(MASTERS)})")
+    if not callable(metrics):
+        raise TypeError("run_sweep needs metrics=<function(result) -> dict of figures>")
+    if plot is not None and not callable(plot):
+        raise TypeError("plot must be a function(grids, rows, path, title) or None")
     grids = list(grids)
     if not grids:
         raise ValueError("a sweep needs at least one --grid")
@@ -433,8 +495,9 @@ def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
         raise FileNotFoundError(f"{ssp} does not exist")
     structure = sspfile.read_ssp(ssp)
     t0, h, n = experiment_of(structure, None, stop_time, None)
-    if n * h <= SETTLE_TIME:
-        raise ValueError(f"the runs ({n * h:g} s) are not longer than the {SETTLE_TIME:g} s "
+    settle_time = float(settle_time)
+    if n * h <= settle_time:
+        raise ValueError(f"the runs ({n * h:g} s) are not longer than the {settle_time:g} s "
                          "settling time left out of the error figures")
     fixed = dict(parameters or {})
     both = set(fixed) & {g.name for g in grids}
@@ -445,25 +508,46 @@ def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
 
     # the stop time as the runs see it: given or the SSD's, the same point either way
     stop_time = float(stop_time if stop_time is not None else structure.experiment.stop_time)
+    if point_timeout is None:
+        point_timeout = default_point_timeout(stop_time)
+    try:
+        point_timeout = float(point_timeout)
+    except (TypeError, ValueError):
+        point_timeout = math.nan
+    if not point_timeout > 0:
+        raise ValueError(f"point timeout {point_timeout!r} must be a positive number of seconds "
+                         "(math.inf: no limit)")
     out = Path(out).resolve()
+    with lock_folder(out, "sweep"):
+        return _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, workers,
+                      scheduler, retry_failed, progress, plot, point_function, point_timeout,
+                      metrics, settle_time, connect, default_jobs)
+
+
+def _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, workers, scheduler,
+           retry_failed, progress, plot, point_function, point_timeout, metrics, settle_time,
+           connect, default_jobs):
     store = out / "points"
     store.mkdir(parents=True, exist_ok=True)
     data = ssp.read_bytes()  # what the workers get, and what the keys name
     digest = hashlib.sha256(data).hexdigest()
     core = core_fingerprint() if master == "cores" else None
+    mname = metrics_name(metrics)
     tasks, keys = [], []
     for point in points:
         params = {**fixed, **point}
-        keys.append(point_key(digest, master, stop_time, params, core))
+        keys.append(point_key(digest, master, stop_time, params, core, mname, settle_time))
         tasks.append({"ssp": str(ssp), "ssp_sha256": digest, "master": master,
-                      "stop_time": stop_time, "parameters": params, "core": core})
+                      "stop_time": stop_time, "parameters": params, "core": core,
+                      "metrics": metrics})
     records = {k: _load_record(store / f"{k}.json") for k in keys}
     todo = [i for i, k in enumerate(keys) if _needs_run(records[k], retry_failed)]
 
     definition = {
         "ssp": str(ssp), "ssp_sha256": digest, "system": structure.name, "master": master,
         "stop_time": stop_time,
-        "step_size": h, "settle_time": SETTLE_TIME,
+        "step_size": h, "settle_time": settle_time, "metrics": mname,
+        "point_timeout": point_timeout if math.isfinite(point_timeout) else None,
         "grids": [{"name": g.name, "values": list(g.values)} for g in grids],
         "parameters": fixed, "points": len(points),
         "cluster": ({"scheduler": scheduler} if scheduler
@@ -474,56 +558,133 @@ def run_sweep(ssp, grids, out, *, stop_time=None, master="runner", workers=None,
                     "wall_s": "seconds the run and its figures took on the worker",
                     "stroke_mm": "the stroke range the percentages refer to, mm",
                     "status": "ok | error (the run raised: message in error) | crashed "
-                              "(its worker process died at every try) | pending (not run yet)"},
+                              "(its worker process died at every try) | timeout (over the "
+                              "point timeout: its worker was restarted) | pending (not run "
+                              "yet)"},
         "versions": _versions(),
     }
     result = SweepResult(out, grids, [], reused=len(points) - len(todo))
     bar = _PointBar(len(points), len(points) - len(todo)) if progress and todo else None
     labels = [", ".join(f"{k}={v!r}" for k, v in p.items()) for p in points]
+    stopped = None
     try:
-        if todo:
-            _write_atomic(out / "sweep.json", _json({**definition, "started": _now()}))
-            with connect(scheduler, min(workers or default_jobs(), len(todo))) as client:
-                _run_on(client, [tasks[i] for i in todo], [keys[i] for i in todo],
-                        [labels[i] for i in todo], digest, data, store, records, bar,
-                        point_function or run_point, result)
-    finally:
-        result.rows = [_row(p, records[k]) for p, k in zip(points, keys)]
-        result.files = _write_outputs(out, grids, result.rows,
-                                      {**definition, "finished": _now(), "counts": result.counts,
-                                       "ran": result.ran, "reused": result.reused}, plot)
+        with watch():
+            try:
+                if todo:
+                    _write_atomic(out / "sweep.json", _json({**definition, "started": _now()}))
+                    with connect(scheduler, min(workers or default_jobs(), len(todo))) as client:
+                        stopped = _run_on(client, [tasks[i] for i in todo],
+                                          [keys[i] for i in todo], [labels[i] for i in todo],
+                                          digest, data, store, records, bar,
+                                          point_function or run_point, result, point_timeout)
+            finally:
+                stopped = stopped or FLAG[0]
+                result.rows = [_row(p, records[k]) for p, k in zip(points, keys)]
+                result.files = _write_outputs(out, grids, result.rows,
+                                              {**definition, "finished": _now(),
+                                               "counts": result.counts, "ran": result.ran,
+                                               "reused": result.reused,
+                                               "interrupted": bool(stopped)}, plot)
+    except Interrupted:
+        raise
+    except BaseException:
+        if not stopped:
+            raise
+    if stopped:
+        if bar is not None:
+            bar.stream.write("\n")
+        done = sum(r["status"] != "pending" for r in result.rows)
+        raise Interrupted(stopped, what=f"after {done} of {len(points)} points",
+                          kept=[store] + [result.files[k] for k in ("csv", "json")
+                                          if k in result.files])
     return result
 
 
-def _run_on(client, tasks, keys, labels, digest, data, store, records, bar, func, result):
+def _run_on(client, tasks, keys, labels, digest, data, store, records, bar, func, result,
+            timeout=math.inf):
+    """Submit the points, store each record as it arrives; returns the signal that stopped
+    it (0: every point done)."""
     import uuid
-    from distributed import as_completed
     # a name of its own: another sweep of the same .ssp on the cluster keeps its plugin
     name = f"deasense-ssp-{digest[:16]}-{uuid.uuid4().hex[:8]}"
     client.register_plugin(ShipSSP(digest, data), name=name)
     try:
         futures = {client.submit(func, task, pure=False, priority=-i): i
                    for i, task in enumerate(tasks)}
+        pending = dict(futures)
+        started = {}                 # task key -> monotonic time first seen on a worker
         try:
-            for future in as_completed(futures):
-                i = futures[future]
-                try:
-                    record = future.result()
-                except Exception as exc:
-                    record = _lost(exc)
-                record = {**record, "key": keys[i], "parameters": tasks[i]["parameters"],
-                          "master": tasks[i]["master"], "stop_time": tasks[i]["stop_time"],
-                          "ssp_sha256": digest, "finished": _now()}
-                _write_atomic(store / f"{keys[i]}.json", _json(record))
-                records[keys[i]] = record
-                result.ran += 1
-                if bar:
-                    bar.update(labels[i], record)
+            while pending:
+                if FLAG[0]:
+                    return FLAG[0]
+                finished = [f for f in pending if f.done()]
+                for future in finished:
+                    i = pending.pop(future)
+                    try:
+                        record = future.result()
+                    except Exception as exc:
+                        record = _lost(exc)
+                        if FLAG[0] and record["status"] == "crashed":
+                            continue  # a worker that got the terminal's Ctrl-C too: not stored
+                    _store(record, i, tasks, keys, labels, digest, store, records, bar, result)
+                if math.isfinite(timeout) and pending:
+                    for future, worker in _over_time(client, pending, started, timeout):
+                        i = pending.pop(future)
+                        future.cancel()
+                        _restart(client, worker)
+                        record = {"status": "timeout", "wall_s": None,
+                                  "error": f"over the point timeout of {timeout:g} s: stopped "
+                                           "and its worker restarted"}
+                        _store(record, i, tasks, keys, labels, digest, store, records, bar,
+                               result)
+                if not finished:
+                    time.sleep(POLL_SECONDS)
+            return 0
         finally:
             client.cancel(list(futures))
     finally:
         with contextlib.suppress(Exception):
             client.unregister_worker_plugin(name)
+
+
+def _store(record, i, tasks, keys, labels, digest, store, records, bar, result) -> None:
+    record = {**record, "key": keys[i], "parameters": tasks[i]["parameters"],
+              "master": tasks[i]["master"], "stop_time": tasks[i]["stop_time"],
+              "ssp_sha256": digest, "finished": _now()}
+    _write_atomic(store / f"{keys[i]}.json", _json(record))
+    records[keys[i]] = record
+    result.ran += 1
+    if bar:
+        bar.update(labels[i], record)
+
+
+def _over_time(client, pending, started, timeout):
+    """``(future, worker address)`` of the pending points running longer than ``timeout``."""
+    try:
+        processing = client.processing()        # {worker: [task keys]}
+    except Exception:
+        return []
+    now = time.monotonic()
+    where = {key: w for w, ks in processing.items() for key in ks}
+    late = []
+    for future in pending:
+        w = where.get(future.key)
+        if w is None:
+            started.pop(future.key, None)       # queued (or between two tries): not running
+            continue
+        if now - started.setdefault(future.key, now) > timeout:
+            late.append((future, w))
+    return late
+
+
+def _restart(client, worker) -> None:
+    """Replace a worker process stuck in a point (its nanny starts a fresh one)."""
+    try:
+        client.restart_workers([worker], timeout=30)
+    except Exception:
+        # no nanny (a bare worker): end the process; a cluster manager may replace it
+        with contextlib.suppress(Exception):
+            client.run(os._exit, 1, workers=[worker], wait=False)
 
 
 def _lost(exc) -> dict:
@@ -622,75 +783,8 @@ def _write_outputs(out, grids, rows, definition, plot):
     _write_parquet(files["parquet"], grids, rows)
     files["json"] = out / "sweep.json"
     _write_atomic(files["json"], _json(definition))
-    if plot and any(r["status"] == "ok" for r in rows):
-        files["png"] = plot_sweep(grids, rows, out / "sweep.png",
+    if plot is not None and any(r["status"] == "ok" for r in rows):
+        files["png"] = plot(grids, rows, out / "sweep.png",
                                   f"{Path(definition['ssp']).name}, {definition['master']} master, "
                                   f"{definition['stop_time']:g} s runs")
     return files
-
-
-def _label(v) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def plot_sweep(grids, rows, path, title=""):
-    """Peak error over the sweep: a heat map over the first two grids (the worst point over
-    any further grid), a line over a 1-D grid.  Failed points are marked, not hidden."""
-    import numpy as np
-    from matplotlib.figure import Figure
-
-    peak = np.array([r["peak"] if r["status"] == "ok" else np.nan for r in rows], dtype=float)
-    shape = tuple(len(g.values) for g in grids)
-    peak = peak.reshape(shape)
-    failed = np.array([r["status"] not in ("ok", "pending") for r in rows]).reshape(shape)
-    fig = Figure(figsize=(7.5, 5.5) if len(grids) > 1 else (7, 4.2), layout="constrained")
-    ax = fig.add_subplot()
-    if len(grids) == 1:
-        g = grids[0]
-        x = np.arange(len(g.values))
-        ax.plot(x, peak, "o-", color="tab:red", label="peak |error|")
-        rms = np.array([r["rms"] if r["status"] == "ok" else np.nan for r in rows], dtype=float)
-        ax.plot(x, rms, "s--", color="tab:blue", label="RMS error")
-        for xi in x[failed]:
-            ax.axvline(xi, color="tab:gray", ls=":", lw=1)
-            ax.text(xi, 0.5, "failed", rotation=90, transform=ax.get_xaxis_transform(),
-                    ha="right", va="center", fontsize=8, color="tab:gray")
-        ax.set_xticks(x, [_label(v) for v in g.values])
-        ax.set_xlabel(g.name)
-        ax.set_ylabel("self-sensing error [% of stroke range]")
-        ax.set_ylim(bottom=0)
-        ax.grid(True, lw=0.3)
-        ax.legend(fontsize=8)
-    else:
-        gx, gy = grids[1], grids[0]  # first grid down the rows, as in the CSV
-        extra = tuple(range(2, len(grids)))
-        z = peak
-        if extra:
-            with warnings.catch_warnings():  # a column of failed points: NaN, drawn grey
-                warnings.simplefilter("ignore", RuntimeWarning)
-                z = np.nanmax(peak, axis=extra)
-            failed = failed.any(axis=extra)
-        cmap = __import__("matplotlib").colormaps["viridis"].with_extremes(bad="0.85")
-        im = ax.imshow(np.ma.masked_invalid(z), cmap=cmap, origin="lower", aspect="auto")
-        finite = z[np.isfinite(z)]
-        mid = (finite.min() + finite.max()) / 2 if finite.size else 0
-        for (iy, ix), v in np.ndenumerate(z):
-            if np.isfinite(v):
-                # a cell over further grids where some points failed says so
-                ax.text(ix, iy, f"{v:.2f}" + ("\n+ failed" if failed[iy, ix] else ""),
-                        ha="center", va="center", fontsize=8,
-                        color="white" if v < mid else "black")
-            elif failed[iy, ix]:
-                ax.text(ix, iy, "failed", ha="center", va="center", fontsize=8, color="tab:red")
-        ax.set_xticks(range(len(gx.values)), [_label(v) for v in gx.values])
-        ax.set_yticks(range(len(gy.values)), [_label(v) for v in gy.values])
-        ax.set_xlabel(gx.name)
-        ax.set_ylabel(gy.name)
-        cb = fig.colorbar(im, ax=ax)
-        cb.set_label("peak |d_hat - d| [% of stroke range]")
-        if extra:
-            title += ("; " if title else "") + "worst over " + ", ".join(grids[i].name for i in extra)
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.savefig(path, dpi=120)
-    return Path(path)
