@@ -576,7 +576,8 @@ def _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, work
                         stopped = _run_on(client, [tasks[i] for i in todo],
                                           [keys[i] for i in todo], [labels[i] for i in todo],
                                           digest, data, store, records, bar,
-                                          point_function or run_point, result, point_timeout)
+                                          point_function or run_point, result, point_timeout,
+                                          not scheduler)
             finally:
                 stopped = stopped or FLAG[0]
                 result.rows = [_row(p, records[k]) for p, k in zip(points, keys)]
@@ -601,7 +602,7 @@ def _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, work
 
 
 def _run_on(client, tasks, keys, labels, digest, data, store, records, bar, func, result,
-            timeout=math.inf):
+            timeout=math.inf, scheduler_is_local=True):
     """Submit the points, store each record as it arrives; returns the signal that stopped
     it (0: every point done)."""
     import uuid
@@ -609,13 +610,24 @@ def _run_on(client, tasks, keys, labels, digest, data, store, records, bar, func
     name = f"deasense-ssp-{digest[:16]}-{uuid.uuid4().hex[:8]}"
     client.register_plugin(ShipSSP(digest, data), name=name)
     try:
-        futures = {client.submit(func, task, pure=False, priority=-i): i
-                   for i, task in enumerate(tasks)}
+        futures = {}
+        for i, task in enumerate(tasks):
+            key = f"deasense-point-{keys[i]}-{uuid.uuid4().hex[:8]}"
+            futures[client.submit(_timed_point, func, task, key, key=key, pure=False,
+                                  priority=-i)] = i
         pending = dict(futures)
-        started = {}                 # task key -> monotonic time first seen on a worker
+        started = {}                 # task key -> (monotonic time it started, on which worker)
+        killed = set()               # workers ended for a point over its time
+        seen = [0]
         try:
             while pending:
                 if FLAG[0]:
+                    # a worker busy in a point would hold up the cluster's shutdown for
+                    # seconds: end it now (only a LocalCluster's, through its nanny)
+                    _over_time(client, pending, started, math.inf, seen)
+                    for future in pending:
+                        if future.key in started and scheduler_is_local:
+                            _restart(client, started[future.key][1], fallback=False)
                     return FLAG[0]
                 finished = [f for f in pending if f.done()]
                 for future in finished:
@@ -628,10 +640,12 @@ def _run_on(client, tasks, keys, labels, digest, data, store, records, bar, func
                             continue  # a worker that got the terminal's Ctrl-C too: not stored
                     _store(record, i, tasks, keys, labels, digest, store, records, bar, result)
                 if math.isfinite(timeout) and pending:
-                    for future, worker in _over_time(client, pending, started, timeout):
+                    for future, worker in _over_time(client, pending, started, timeout, seen):
                         i = pending.pop(future)
                         future.cancel()
-                        _restart(client, worker)
+                        if worker not in killed:
+                            killed.add(worker)
+                            _restart(client, worker)
                         record = {"status": "timeout", "wall_s": None,
                                   "error": f"over the point timeout of {timeout:g} s: stopped "
                                            "and its worker restarted"}
@@ -658,33 +672,77 @@ def _store(record, i, tasks, keys, labels, digest, store, records, bar, result) 
         bar.update(labels[i], record)
 
 
-def _over_time(client, pending, started, timeout):
-    """``(future, worker address)`` of the pending points running longer than ``timeout``."""
+#: The topic of the events by which a worker says it starts a point (its clock starts).
+START_TOPIC = "deasense-sweep-point-start"
+
+
+def _timed_point(func, task, token):
+    """On the worker: say that the point starts now (the client's timeout clock), run it."""
     try:
-        processing = client.processing()        # {worker: [task keys]}
+        from distributed import get_worker
+        worker = get_worker()
+        worker.log_event(START_TOPIC, {"token": token, "worker": worker.address})
+    except Exception:   # not on a worker (a test calling it directly): no clock
+        pass
+    return func(task)
+
+
+def _over_time(client, pending, started, timeout, seen):
+    """``(future, worker address)`` of the pending points running longer than ``timeout``.
+
+    A point's clock starts when the client first sees its worker's start event (the
+    client's clock: no skew between machines); a start on another worker (a retry after a
+    crash) starts it again.  ``seen``: how many events were read before (a one-item list).
+    """
+    try:
+        events = client.get_events(START_TOPIC)
     except Exception:
         return []
     now = time.monotonic()
-    where = {key: w for w, ks in processing.items() for key in ks}
+    for _, msg in list(events)[seen[0]:]:
+        started[msg["token"]] = (now, msg["worker"])
+    seen[0] = len(events)
     late = []
-    for future in pending:
-        w = where.get(future.key)
-        if w is None:
-            started.pop(future.key, None)       # queued (or between two tries): not running
-            continue
-        if now - started.setdefault(future.key, now) > timeout:
-            late.append((future, w))
+    for future, i in pending.items():
+        since = started.get(future.key)
+        if since is not None and now - since[0] > timeout:
+            late.append((future, since[1]))
     return late
 
 
-def _restart(client, worker) -> None:
-    """Replace a worker process stuck in a point (its nanny starts a fresh one)."""
+def _restart(client, worker, fallback: bool = True) -> None:
+    """Kill a worker process stuck in a point; its nanny starts a fresh one.  Not the
+    graceful ``restart_workers``: that waits for the stuck thread and times out.  A bare
+    worker (no nanny) ends itself instead (a cluster manager may replace it)."""
     try:
-        client.restart_workers([worker], timeout=30)
+        client.run(_kill_worker_process, workers=[worker], nanny=True)
+        return
     except Exception:
-        # no nanny (a bare worker): end the process; a cluster manager may replace it
-        with contextlib.suppress(Exception):
-            client.run(os._exit, 1, workers=[worker], wait=False)
+        if not fallback:
+            return
+    import threading
+    # the scheduler waits for the dead worker's answer: not in the client's loop of points
+    threading.Thread(target=_quietly, args=(client.run, _end_process),
+                     kwargs={"workers": [worker], "wait": False}, daemon=True).start()
+
+
+def _quietly(func, *args, **kwargs):
+    with contextlib.suppress(Exception):
+        func(*args, **kwargs)
+
+
+def _kill_worker_process(dask_worker):
+    """Run on a nanny: SIGKILL its worker process (the nanny restarts it)."""
+    import signal
+    pid = dask_worker.pid
+    if pid:
+        os.kill(pid, signal.SIGKILL)
+    return pid
+
+
+async def _end_process():
+    """Run on a worker's event loop (free while its one thread is stuck in a point)."""
+    os._exit(1)
 
 
 def _lost(exc) -> dict:
