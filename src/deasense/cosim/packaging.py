@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from ..files import atomic_path, atomic_write
 from . import ssp as sspfile
 from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS
 from .ssp import _q
@@ -98,20 +99,21 @@ def write_flat_ssv(path: Path, name: str, flat: dict) -> None:
     """Write the flat parameter set of an experiment as an .ssv beside its .ssp."""
     specs = {k: spec for k, (v, spec) in flat.items()}
     values = {k: v for k, (v, spec) in flat.items()}
-    path.write_bytes(sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)))
+    atomic_write(path, sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)))
 
 
 def pack(name: str, fmu_dir: Path, ssp_dir: Path, archive_name: str | None = None) -> Path:
     """Compose experiment ``name``'s SSD and pack it with the FMUs it uses into ``ssp_dir/<name>.ssp``."""
     ssd, flat = compose_ssd(name, ssp_dir)
     target = Path(ssp_dir) / f"{archive_name or name}.ssp"
-    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", ssd)
-        for fmu in fmus_of(ssd):
-            z.write(Path(fmu_dir) / f"{fmu}.fmu", f"resources/{fmu}.fmu")
-    write_flat_ssv(Path(ssp_dir) / f"{archive_name or name}.ssv", name, flat)
     from fmpy.ssp.ssd import read_ssd
-    read_ssd(str(target), validate=True)  # SSP 1.0 schema
+    with atomic_path(target) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", ssd)
+            for fmu in fmus_of(ssd):
+                z.write(Path(fmu_dir) / f"{fmu}.fmu", f"resources/{fmu}.fmu")
+        read_ssd(str(tmp), validate=True)  # SSP 1.0 schema, before it replaces the old one
+    write_flat_ssv(Path(ssp_dir) / f"{archive_name or name}.ssv", name, flat)
     return target
 
 
@@ -126,6 +128,6 @@ def pack_all(fmu_dir: Path, ssp_dir: Path) -> list[Path]:
         # issue 16: the best configuration (estimator.* only, its own calibration), to apply on
         # top of any validation .ssp; written by `python -m deasense.analysis.best --write`
         target = Path(ssp_dir) / "Best.ssv"
-        target.write_bytes(best.read_bytes())
+        atomic_write(target, best.read_bytes())
         out.append(target)
     return out

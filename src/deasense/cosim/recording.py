@@ -53,15 +53,20 @@ def merge_parameters(structure, parameter_set=None, parameters=None):
     merged = {name: dict(c.parameters) for name, c in structure.components.items()}
     overrides = {}
     if parameter_set is not None:
-        overrides.update(sspfile.read_ssv(parameter_set) if isinstance(parameter_set, (str, os.PathLike))
-                         else dict(parameter_set))
+        source = (os.fspath(parameter_set) if isinstance(parameter_set, (str, os.PathLike))
+                  else "parameter_set")
+        items = (sspfile.read_ssv(parameter_set) if isinstance(parameter_set, (str, os.PathLike))
+                 else dict(parameter_set))
+        overrides.update({k: (v, source) for k, v in items.items()})
     if parameters:
-        overrides.update(parameters)
-    for full, value in overrides.items():
+        overrides.update({k: (v, "parameters") for k, v in parameters.items()})
+    for full, (value, source) in overrides.items():
         comp, _, var = full.partition(".")
         if comp not in merged or not var:
-            raise ValueError(f"parameter {full!r}: no component {comp!r} in the system "
-                             f"(components: {', '.join(merged)})")
+            raise ValueError(f"{source}: parameter {full!r}: no component {comp!r} in the "
+                             f"system (components: {', '.join(merged)})")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{source}: parameter {full}: {value!r} is not a finite number")
         merged[comp][var] = value
     return merged
 

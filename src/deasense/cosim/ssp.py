@@ -29,9 +29,13 @@ master (runner, cores, stock, libcosim):
   for a bare .ssd, inside its folder) and names a member that exists.
 
 Each violation raises :class:`ArchiveError` with a one-line message naming the archive.
+So does every number read from an SSD or an .ssv that is not one (a Real that is not a
+finite number, an Integer that is not whole: file, parameter and value named), and every
+connection whose element or connector does not exist.
 """
 from __future__ import annotations
 
+import math
 import os
 import posixpath
 import shutil
@@ -97,49 +101,129 @@ def _q(tag: str) -> str:
     return f"{{{NS[prefix]}}}{local}"
 
 
-def parse_parameter_set(root: ET.Element) -> dict:
-    """``{name: value}`` of an ``ssv:ParameterSet`` element (Real, Integer, Boolean, String)."""
+_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+
+
+def _real(raw, where: str, what: str) -> float:
+    """A finite float from an attribute, or ArchiveError naming where it was read."""
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        raise ArchiveError(f"{where}: {what}: {raw!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ArchiveError(f"{where}: {what}: {raw!r} is not a finite number")
+    return value
+
+
+def parse_parameter_set(root: ET.Element, where: str = "parameter set") -> dict:
+    """``{name: value}`` of an ``ssv:ParameterSet`` element (Real, Integer, Boolean, String).
+
+    Every value is checked: a Real that is not a finite number, an Integer that is not a
+    whole number, a Boolean other than true/false/1/0, a parameter without a name, with
+    no value or given twice is an :class:`ArchiveError` naming ``where`` (the file), the
+    parameter and the value.
+    """
     values = {}
     for par in root.iter(_q("ssv:Parameter")):
         name = par.get("name")
-        for child in par:
-            tag = child.tag.split("}")[-1]
-            raw = child.get("value")
-            if tag == "Real":
-                values[name] = float(raw)
-            elif tag in ("Integer", "Enumeration"):
-                values[name] = int(raw)
-            elif tag == "Boolean":
-                values[name] = raw.strip().lower() in ("true", "1")
-            elif tag == "String":
-                values[name] = raw
+        if not name:
+            raise ArchiveError(f"{where}: a parameter without a name")
+        if name in values:
+            raise ArchiveError(f"{where}: parameter {name!r} is given twice")
+        typed = [child for child in par if child.tag.split("}")[-1] in _TYPES]
+        if len(typed) != 1:
+            raise ArchiveError(f"{where}: parameter {name!r} has {len(typed)} typed values "
+                               f"(one of {', '.join(_TYPES)} expected)")
+        child = typed[0]
+        tag = child.tag.split("}")[-1]
+        raw = child.get("value")
+        if raw is None:
+            raise ArchiveError(f"{where}: parameter {name!r}: its {tag} has no value")
+        if tag == "Real":
+            values[name] = _real(raw, where, f"parameter {name!r} (Real)")
+        elif tag in ("Integer", "Enumeration"):
+            try:
+                values[name] = int(raw.strip())
+            except ValueError:
+                raise ArchiveError(f"{where}: parameter {name!r} ({tag}): {raw!r} is not a "
+                                   f"whole number") from None
+        elif tag == "Boolean":
+            text = raw.strip().lower()
+            if text not in ("true", "false", "1", "0"):
+                raise ArchiveError(f"{where}: parameter {name!r} (Boolean): {raw!r} is not "
+                                   f"true, false, 1 or 0")
+            values[name] = text in ("true", "1")
+        else:
+            values[name] = raw
     return values
 
 
-def read_ssv(path_or_bytes) -> dict:
-    """``{name: value}`` of an .ssv file (path or bytes)."""
+def _xml(text: bytes, where: str) -> ET.Element:
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ArchiveError(f"{where}: not well-formed XML: {_one_line(exc)}") from None
+
+
+def read_ssv(path_or_bytes, where: str | None = None) -> dict:
+    """``{name: value}`` of an .ssv file (path or bytes); ArchiveError (naming the file,
+    the parameter and the value) for anything that is not a valid SSV parameter set."""
     if isinstance(path_or_bytes, (bytes, bytearray)):
-        root = ET.fromstring(path_or_bytes)
+        where = where or "parameter set"
+        text = bytes(path_or_bytes)
     else:
-        root = ET.parse(path_or_bytes).getroot()
-    return parse_parameter_set(root)
+        where = where or os.fspath(path_or_bytes)
+        try:
+            with open(path_or_bytes, "rb") as f:
+                text = f.read(MAX_SSD_BYTES + 1)
+        except OSError as exc:
+            raise ArchiveError(f"{where}: cannot be read: {_one_line(exc.strerror or exc)}") \
+                from None
+        if len(text) > MAX_SSD_BYTES:
+            raise ArchiveError(f"{where}: larger than {MAX_SSD_BYTES} bytes")
+    root = _xml(text, where)
+    if root.tag != _q("ssv:ParameterSet"):
+        raise ArchiveError(f"{where}: not an SSV parameter set (its root element is "
+                           f"{root.tag.split('}')[-1]!r}, not ParameterSet)")
+    return parse_parameter_set(root, where)
 
 
-def parse_ssd(text: bytes, read_resource=None) -> SystemStructure:
-    """Parse SystemStructure.ssd; ``read_resource(relpath) -> bytes`` resolves ``source`` .ssv files."""
-    root = ET.fromstring(text)
-    system = root.find(_q("ssd:System"))
+def _need(element, tag: str, where: str, inside: str):
+    found = element.find(_q(tag)) if element is not None else None
+    if found is None:
+        raise ArchiveError(f"{where}: no {tag.split(':')[1]} element in {inside}")
+    return found
+
+
+def parse_ssd(text: bytes, read_resource=None, where: str = "SystemStructure.ssd") -> SystemStructure:
+    """Parse SystemStructure.ssd; ``read_resource(relpath) -> bytes`` resolves ``source`` .ssv files.
+
+    Every number (start and stop time, step size, parameter values) and every reference
+    (a connection's elements and connectors) is checked; a violation is an
+    :class:`ArchiveError` naming ``where``, the element and the value.
+    """
+    root = _xml(text, where)
+    if root.tag != _q("ssd:SystemStructureDescription"):
+        raise ArchiveError(f"{where}: not an SSP system structure (its root element is "
+                           f"{root.tag.split('}')[-1]!r})")
+    system = _need(root, "ssd:System", where, "SystemStructureDescription")
     components = {}
-    for comp in system.find(_q("ssd:Elements")).findall(_q("ssd:Component")):
+    for comp in _need(system, "ssd:Elements", where, "System").findall(_q("ssd:Component")):
         c = Component(name=comp.get("name"), source=comp.get("source"))
+        if not c.name:
+            raise ArchiveError(f"{where}: a component without a name")
+        if c.name in components:
+            raise ArchiveError(f"{where}: component {c.name!r} is declared twice")
         conns = comp.find(_q("ssd:Connectors"))
         if conns is not None:
             for con in conns.findall(_q("ssd:Connector")):
                 typ, unit = "Real", None
                 for child in con:
                     tag = child.tag.split("}")[-1]
-                    if tag in ("Real", "Integer", "Boolean", "String", "Enumeration"):
+                    if tag in _TYPES:
                         typ, unit = tag, child.get("unit")
+                if not con.get("name"):
+                    raise ArchiveError(f"{where}: component {c.name}: a connector without a name")
                 c.connectors.append(Connector(con.get("name"), con.get("kind"), typ, unit))
         bindings = comp.find(_q("ssd:ParameterBindings"))
         if bindings is not None:
@@ -147,12 +231,15 @@ def parse_ssd(text: bytes, read_resource=None) -> SystemStructure:
                 prefix = b.get("prefix", "")
                 if b.get("source"):
                     if read_resource is None:
-                        raise ValueError(f"component {c.name}: binding source {b.get('source')} "
-                                         "cannot be resolved without the archive")
-                    values = read_ssv(read_resource(b.get("source")))
+                        raise ArchiveError(f"{where}: component {c.name}: binding source "
+                                           f"{b.get('source')} cannot be resolved without the "
+                                           "archive")
+                    values = read_ssv(read_resource(b.get("source")),
+                                      where=f"{where}: component {c.name}: {b.get('source')}")
                 else:
                     pv = b.find(_q("ssd:ParameterValues"))
-                    values = parse_parameter_set(pv) if pv is not None else {}
+                    values = (parse_parameter_set(pv, f"{where}: component {c.name}: binding")
+                              if pv is not None else {})
                 for name, value in values.items():
                     if prefix and name.startswith(prefix):
                         name = name[len(prefix):]
@@ -162,20 +249,35 @@ def parse_ssd(text: bytes, read_resource=None) -> SystemStructure:
     conns = system.find(_q("ssd:Connections"))
     if conns is not None:
         for con in conns.findall(_q("ssd:Connection")):
-            connections.append((con.get("startElement"), con.get("startConnector"),
-                                con.get("endElement"), con.get("endConnector")))
+            ends = (con.get("startElement"), con.get("startConnector"),
+                    con.get("endElement"), con.get("endConnector"))
+            for element, connector in (ends[:2], ends[2:]):
+                comp = components.get(element)
+                if comp is None:
+                    raise ArchiveError(f"{where}: connection {_arrow(ends)}: no component "
+                                       f"{element!r}")
+                if not connector or (comp.connectors and
+                                     connector not in {k.name for k in comp.connectors}):
+                    raise ArchiveError(f"{where}: connection {_arrow(ends)}: component "
+                                       f"{element} has no connector {connector!r}")
+            connections.append(ends)
     exp = Experiment()
     de = root.find(_q("ssd:DefaultExperiment"))
     if de is not None:
-        exp.start_time = float(de.get("startTime", 0.0))
+        exp.start_time = _real(de.get("startTime", 0.0), where, "DefaultExperiment startTime")
         if de.get("stopTime") is not None:
-            exp.stop_time = float(de.get("stopTime"))
+            exp.stop_time = _real(de.get("stopTime"), where, "DefaultExperiment stopTime")
         for ann in de.iter(_q("ssc:Annotation")):
             if ann.get("type") == OSP_ANNOTATION:
                 fixed = ann.find(f"{_q('osp:Algorithm')}/{_q('osp:FixedStepAlgorithm')}")
                 if fixed is not None:
-                    exp.step_size = float(fixed.get("baseStepSize"))
+                    exp.step_size = _real(fixed.get("baseStepSize"), where,
+                                          "osp:FixedStepAlgorithm baseStepSize")
     return SystemStructure(system.get("name"), components, connections, exp)
+
+
+def _arrow(ends) -> str:
+    return f"{ends[0]}.{ends[1]} -> {ends[2]}.{ends[3]}"
 
 
 def _one_line(text) -> str:
@@ -342,8 +444,12 @@ def read_ssp(path: str | os.PathLike, validate: bool = True) -> SystemStructure:
     path = os.fspath(path)
     if path.endswith(".ssd"):
         base = os.path.dirname(os.path.abspath(path))
-        with open(path, "rb") as f:
-            text = f.read(MAX_SSD_BYTES + 1)
+        try:
+            with open(path, "rb") as f:
+                text = f.read(MAX_SSD_BYTES + 1)
+        except OSError as exc:
+            raise ArchiveError(f"{path}: cannot be read: {_one_line(exc.strerror or exc)}") \
+                from None
         if len(text) > MAX_SSD_BYTES:
             raise ArchiveError(f"{path}: larger than {MAX_SSD_BYTES} bytes")
         if validate:
@@ -351,16 +457,21 @@ def read_ssp(path: str | os.PathLike, validate: bool = True) -> SystemStructure:
 
         def resource(rel):
             rel = check_source(rel, path, "binding")
-            with open(os.path.join(base, *rel.split("/")), "rb") as f:
-                return f.read(MAX_SSD_BYTES)
-        return _checked(parse_ssd(text, resource), path)
+            try:
+                with open(os.path.join(base, *rel.split("/")), "rb") as f:
+                    return f.read(MAX_SSD_BYTES)
+            except OSError as exc:
+                raise ArchiveError(f"{path}: binding source {rel}: cannot be read: "
+                                   f"{_one_line(exc.strerror or exc)}") from None
+        return _checked(parse_ssd(text, resource, where=path), path)
     with open_zip(path) as z:
         text = read_member(z, SSD_NAME, path, MAX_SSD_BYTES)
         if validate:
             validate_ssd(text, path)
         names = {check_member_name(n, path) for n in z.namelist()}
         structure = _checked(parse_ssd(text, lambda rel: read_member(
-            z, check_source(rel, path, "binding"), path, MAX_SSD_BYTES)), path, names)
+            z, check_source(rel, path, "binding"), path, MAX_SSD_BYTES), where=path), path,
+            names)
         for name, comp in structure.components.items():
             # the FMUs under the same rules, for the hosts that unpack them themselves
             where = f"{path}: FMU {comp.source} of component {name}"
