@@ -47,9 +47,9 @@ def sine(built):
     return built["ssp"] / "Sine0p5Hz.ssp"
 
 
-def plain(path, params, master="cores"):
+def plain(path, params, master="cores", stop=STOP):
     run = run_system if master == "cores" else run_ssp
-    e = error_figures(run(path, stop_time=STOP, parameters=params))
+    e = error_figures(run(path, stop_time=stop, parameters=params))
     return {"mean": e.mean, "rms": e.rms, "peak": abs(e.peak), "stroke_mm": e.stroke * 1e3}
 
 
@@ -296,3 +296,38 @@ def test_external_scheduler_with_two_worker_processes(sine, scheduler_and_two_wo
     digest = file_digest(sine)
     for i in range(2):
         assert list((tmp / f"worker{i}").rglob(f"deasense-ssp/{digest}.ssp"))
+
+
+def test_a_point_over_its_time_is_recorded_its_worker_replaced_the_rest_completes(sine,
+                                                                                  tmp_path):
+    """The square wave with a 10 us period costs the square of its length (6.6 s for 0.05 s
+    simulated): over a 5 s point timeout it is stopped, its worker process killed and
+    replaced, and the other points complete; retry_failed runs it again (and it times out
+    again), a plain resume does not."""
+    grids = [parse_grid("amplifier.square_period=2,1e-5,1")]
+    kw = dict(stop_time=0.2, master="cores", workers=2, progress=False, point_timeout=5.0,
+              parameters={"amplifier.waveform": 3})
+    t = time.monotonic()
+    s = run_sweep(sine, grids, tmp_path, **kw)
+    assert time.monotonic() - t < 60
+    assert [r["status"] for r in s.rows] == ["ok", "timeout", "ok"]
+    assert s.rows[1]["error"] == ("over the point timeout of 5 s: stopped and its worker "
+                                  "restarted") and s.rows[1]["peak"] is None
+    assert figures([s.rows[0], s.rows[2]]) == [
+        plain(sine, {"amplifier.waveform": 3, "amplifier.square_period": p}, stop=0.2)
+        for p in (2, 1)]
+    again = run_sweep(sine, grids, tmp_path, **kw)
+    assert (again.ran, again.reused) == (0, 3)
+    retried = run_sweep(sine, grids, tmp_path, retry_failed=True, **kw)
+    assert (retried.ran, retried.reused) == (1, 2)
+    assert [r["status"] for r in retried.rows] == ["ok", "timeout", "ok"]
+
+
+def test_the_point_timeout_default_and_refusals(sine, tmp_path):
+    assert sweepmod.default_point_timeout(10.0) == 360.0
+    for bad in (0, -1.0, float("nan"), "abc"):
+        with pytest.raises(ValueError, match="point timeout"):
+            run_sweep(sine, [parse_grid("estimator.mu=0.7")], tmp_path, stop_time=STOP,
+                      master="cores", point_timeout=bad)
+    with pytest.raises(TypeError, match="metrics"):
+        sweepmod.run_sweep(sine, [parse_grid("estimator.mu=0.7")], tmp_path, metrics=None)
