@@ -24,9 +24,9 @@ What it does, and how it differs from ``fmpy.ssp.simulation.simulate_ssp``:
 * **Errors**: an FMU that refuses a step stops the run with :class:`RunError`
   carrying the FMU's log messages and the partial result.
 * **Output interval**: ``output_interval=dt`` records one row every ``dt`` (a whole
-  number of steps; the FMUs still step every ``h``); ``stream_to=path`` (.npz or
-  .csv) writes the rows to that file in chunks, so memory stays flat whatever the
-  length of the run (:mod:`.recording`).
+  number of steps; the FMUs still step every ``h``); ``stream_to=path`` (.f64, .npz
+  or .csv) writes the rows to that file in chunks, so memory stays flat whatever the
+  length of the run, and a kill leaves them readable (:mod:`.recording`).
 * **Interrupts**: from construction to :meth:`CoSimulation.close`, SIGINT (Ctrl-C) and
   SIGTERM only set a flag (:mod:`.interrupt`), looked at once per step: the run stops at
   the next communication point, the FMUs are terminated and freed, the temporary folder
@@ -230,9 +230,11 @@ class CoSimulation:
         [s] record one row every that interval (a whole number of steps); default every step.
         The simulation itself still runs every step.
     stream_to : str or os.PathLike, optional
-        a .npz or .csv file the rows are written to in chunks instead of being kept, so
-        memory stays flat whatever the length (``result()`` then holds no rows; read the
-        file with :meth:`Result.load`).
+        a .f64 (raw stream + .f64.json header), .npz or .csv file the rows are written to
+        in chunks instead of being kept, so memory stays flat whatever the length
+        (``result()`` then holds no rows; read the file with :meth:`Result.load`).  Flushed
+        at least every :data:`~deasense.cosim.recording.FLUSH_SECONDS` of wall time: a
+        killed run leaves its rows readable, marked ``complete = false``.
 
     Attributes
     ----------
