@@ -156,21 +156,26 @@ if __name__ == "__main__":
     path.write_text(script)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(SRC))
+    # a session of its own: Ctrl-C in a terminal reaches the whole process group, the
+    # cluster's worker processes too
     p = subprocess.Popen([sys.executable, str(path), str(sine), str(out),
                           str(Path(__file__).parent)], stdout=subprocess.PIPE,
-                         stderr=subprocess.DEVNULL, text=True, env=env)
+                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
     try:
         deadline = time.monotonic() + 90
         while len(list((out / "points").glob("*.json"))) < 2:   # two points done, one hangs
             assert time.monotonic() < deadline and p.poll() is None
             time.sleep(0.2)
-        p.send_signal(signal.SIGINT)
-        stdout, _ = p.communicate(timeout=60)
+        t = time.monotonic()
+        os.killpg(p.pid, signal.SIGINT)
+        stdout, stderr = p.communicate(timeout=60)
+        took = time.monotonic() - t
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
-    assert p.returncode == 130
+    assert p.returncode == 130 and took < 20
+    assert "Traceback" not in stderr, stderr
     assert stdout.strip().splitlines()[-1] == (
         f"interrupted (SIGINT) after 2 of 3 points; kept {out / 'points'}, "
         f"{out / 'sweep.csv'}, {out / 'sweep.json'}")

@@ -30,6 +30,19 @@ class ClusterError(RuntimeError):
     """The Dask cluster cannot be reached or has no workers."""
 
 
+def dask_setup(worker) -> None:
+    """Run by each LocalCluster worker process as it starts (a Dask preload): ignore SIGINT.
+
+    Ctrl-C in a terminal reaches the whole process group, the workers too; left to them,
+    each would die with a traceback while the client is still collecting the finished
+    runs.  The client stops on it (:mod:`.interrupt`) and shuts the cluster down itself.
+    """
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def default_jobs() -> int:
     """The cores this process may use (its CPU affinity, else the machine's count)."""
     try:
@@ -43,7 +56,9 @@ def local_client(workers: int, *, quiet: bool = True):
     """A :class:`distributed.Client` of a fresh LocalCluster of ``workers`` processes.
 
     One thread per worker, no dashboard (nothing listens beyond the loopback interface),
-    each worker with its own scratch directory; the cluster is shut down on exit.
+    each worker with its own scratch directory, ignoring SIGINT (:func:`dask_setup`); the
+    cluster is shut down on exit.  ``quiet``: Dask's own log silenced (the runs' failures
+    are reported by their callers, a worker replaced after a timeout is no news).
     """
     import dask
     from distributed import Client, LocalCluster
@@ -51,6 +66,8 @@ def local_client(workers: int, *, quiet: bool = True):
     if workers < 1:
         raise ValueError(f"the number of workers must be at least 1, got {workers}")
     with dask.config.set({"distributed.scheduler.allowed-failures": CRASH_RETRIES,
+                          # the workers leave Ctrl-C to this process (see dask_setup)
+                          "distributed.worker.preload": [__name__],
                           # one task at a time per worker: when a worker dies, only the run
                           # it was executing is suspected, none merely queued behind it
                           "distributed.scheduler.worker-saturation": 1.0,
@@ -58,7 +75,10 @@ def local_client(workers: int, *, quiet: bool = True):
                           "distributed.scheduler.work-stealing": False}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR if quiet else logging.WARNING)
+                               # its small HTTP server (health, metrics) on a free loopback
+                               # port, not 8787, which another cluster may hold
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.CRITICAL if quiet else logging.WARNING)
     try:
         client = Client(cluster)
         try:

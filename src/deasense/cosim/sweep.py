@@ -715,6 +715,8 @@ def _restart(client, worker, fallback: bool = True) -> None:
     graceful ``restart_workers``: that waits for the stuck thread and times out.  A bare
     worker (no nanny) ends itself instead (a cluster manager may replace it)."""
     try:
+        if worker not in client.scheduler_info().get("workers", {}):
+            return                  # already gone (the scheduler would log a KeyError)
         client.run(_kill_worker_process, workers=[worker], nanny=True)
         return
     except Exception:
