@@ -212,3 +212,40 @@ def test_interrupted_is_not_an_exception_and_reads_in_one_line():
     assert exc.exit_code == 143
     import pickle
     assert str(pickle.loads(pickle.dumps(exc))) == str(exc)
+
+
+IMAP = r"""
+import sys, time
+from deasense.cosim.interrupt import Interrupted
+from deasense.cosim.parallel import imap
+
+def slow(x):
+    time.sleep(0.5 if x == 0 else 600)
+    return x
+
+if __name__ == "__main__":
+    try:
+        for r in imap(slow, [0, 1, 2], jobs=2):
+            print("got", r, flush=True)
+    except Interrupted as exc:
+        print(exc)
+        sys.exit(exc.exit_code)
+"""
+
+
+def test_parallel_runs_stop_and_their_cluster_shuts_down(tmp_path):
+    path = tmp_path / "imap_script.py"
+    path.write_text(IMAP)
+    p = subprocess.Popen([sys.executable, str(path)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         env=dict(os.environ, PYTHONPATH=str(SRC)))
+    try:
+        assert p.stdout.readline().strip() == "got 0"
+        os.killpg(p.pid, signal.SIGTERM)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 143 and "Traceback" not in err, err
+    assert out.strip() == "interrupted (SIGTERM) after 1 of 3 runs; nothing written"

@@ -121,7 +121,9 @@ def imap(func, items, jobs: int | None = None):
     ``jobs`` = 1 runs them one after the other in this process (the serial reference);
     more runs them on a LocalCluster of ``min(jobs, len(items))`` worker processes, all
     submitted at once, each result yielded as soon as it and all before it are done.  An
-    exception raised by ``func`` is raised here, at its item's turn.
+    exception raised by ``func`` is raised here, at its item's turn.  SIGINT / SIGTERM
+    while it waits raise :class:`~deasense.cosim.interrupt.Interrupted` (the cluster shut
+    down, the results yielded so far kept by the caller).
     """
     items = list(items)
     jobs = default_jobs() if jobs is None else int(jobs)
@@ -131,12 +133,22 @@ def imap(func, items, jobs: int | None = None):
         for item in items:
             yield func(item)
         return
-    with local_client(min(jobs, len(items))) as client:
+    from distributed import wait
+    from .interrupt import FLAG, Interrupted, watch
+    with watch(), local_client(min(jobs, len(items))) as client:
         # pure=False: two equal items are two runs, not one cached result
         futures = [client.submit(func, item, pure=False, priority=-i)
                    for i, item in enumerate(items)]
         try:
-            for f in futures:
+            for i, f in enumerate(futures):
+                while not f.done():
+                    if FLAG[0]:
+                        # SIGINT / SIGTERM: the cluster is shut down on the way out
+                        raise Interrupted(FLAG[0], what=f"after {i} of {len(items)} runs")
+                    try:
+                        wait([f], timeout=0.2)
+                    except TimeoutError:     # not done yet (not the run's own exception)
+                        pass
                 yield f.result()
         finally:
             client.cancel(futures)
