@@ -128,6 +128,9 @@ def atomic_path(path):
 class FolderInUse(OSError):
     """Another process holds the folder's lock (one-line message naming the folder and pid)."""
 
+    def __str__(self) -> str:           # the message alone, without "[Errno 16]"
+        return self.strerror or super().__str__()
+
 
 @contextlib.contextmanager
 def lock_folder(folder, what: str = "run"):

@@ -97,7 +97,7 @@ def test_a_folder_in_use_by_another_process_is_refused_until_it_ends(tmp_path):
             with lock_folder(tmp_path):
                 pass
         text = str(info.value)
-        assert f"{tmp_path} is in use by another run (pid {p.pid}, since " in text
+        assert text.startswith(f"{tmp_path} is in use by another run (pid {p.pid}, since ")
         assert "\n" not in text
     finally:
         p.send_signal(signal.SIGKILL)                  # no clean-up: the kernel drops the lock
