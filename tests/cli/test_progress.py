@@ -6,18 +6,29 @@ import io
 import pytest
 
 from deasense.cli import main
-from deasense.cosim.runner import _Progress
+from deasense.cosim.progress import ProgressBar
 
 
 def test_the_final_line_is_written_once_in_a_log():
     log = io.StringIO()
-    bar = _Progress(1000, "x.ssp", stream=log)
+    bar = ProgressBar(1000, "x.ssp", stream=log)
     for k in range(1, 1001):
         if k % bar.every == 0:
             bar.update(k)
     bar.close()
     lines = log.getvalue().splitlines()
     assert len(lines) == 10 and sum("100.0%" in line for line in lines) == 1
+
+
+def test_a_sweep_logs_every_failure_and_about_fifty_lines():
+    log = io.StringIO()
+    bar = ProgressBar(200, "sweep", stream=log, unit="points", done=100, lines=50)
+    for k in range(100):
+        bar.step("; point", failed=(k == 7))
+    lines = log.getvalue().splitlines()
+    assert lines[-1].startswith("sweep [") and "200/200 points" in lines[-1]
+    assert sum("1 failed" in line for line in lines) >= 1
+    assert 20 <= len(lines) <= 30      # 100 of 200 points, one line every 4, and the failure
 
 
 @pytest.mark.parametrize("master", ["runner", "cores", "stock"])

@@ -62,6 +62,16 @@ def error_figures(result, settle_time=SETTLE_TIME) -> Errors:
     return Errors(float(err.mean()), float(np.sqrt(np.mean(err ** 2))), float(err[k]), stroke, err.size)
 
 
+def sweep_figures(result) -> dict:
+    """The metrics of one sweep point (:func:`deasense.cosim.sweep.run_sweep`'s ``metrics``):
+    Table IV's mean, RMS and peak (``peak`` its magnitude, ``peak_signed`` with its sign) in %
+    of the stroke range, the range in mm, and the samples behind them.  Pass
+    ``settle_time=SETTLE_TIME`` with it: these figures leave the settling time out."""
+    e = error_figures(result)
+    return {"mean": e.mean, "rms": e.rms, "peak": abs(e.peak), "peak_signed": e.peak,
+            "stroke_mm": e.stroke * 1e3, "samples": e.samples}
+
+
 #: Below this stroke range a percentage of it says little: the CLI prints the absolute
 #: error and a note instead of percentages.
 SMALL_STROKE = 0.5e-3

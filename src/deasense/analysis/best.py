@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from ..core.estimator import SelfSensingEstimatorCore
 from ..cosim import project as projects
 from ..cosim import ssp as sspfile
@@ -153,7 +154,7 @@ def write_best(path=None, config: dict = CONFIG,
         raise ValueError("an XML comment cannot hold '--'")
     text = text.replace("?>\n", "?>\n" + header, 1)
     src.parent.mkdir(parents=True, exist_ok=True)
-    src.write_text(text)
+    atomic_write(src, text)
     return src, values
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from ..core.estimator import SelfSensingEstimatorCore
 from ..core.estimator.calibration import polynomial
 from ..cosim import project as projects
@@ -81,7 +82,7 @@ def calibrate(out: Path, project: projects.Project | None = None, progress=True,
     text = text.replace("?>\n", "?>\n" + header, 1)
     target = project.local_sources / CALIBRATION_FILE
     target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(text)
+    atomic_write(target, text)
     out.mkdir(parents=True, exist_ok=True)
     poly = np.vectorize(lambda c: polynomial(c, *coef))
     plot_calibration(c_hat, d, poly, out / "calibration_fit.png", fit["c_ref"], kind="fit",

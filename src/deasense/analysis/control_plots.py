@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..files import atomic_path
 from .tracking import TRACKING_FROM, tracking_figures
 
 
@@ -72,6 +73,7 @@ def plot_closed_loop(result, path, title="", t_from=TRACKING_FROM):
         a.grid(True, lw=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path

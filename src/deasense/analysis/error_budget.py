@@ -42,6 +42,7 @@ import time
 
 import numpy as np
 
+from ..files import atomic_write
 from ..core.estimator import SelfSensingEstimatorCore
 from ..cosim.experiments import EXPERIMENTS, NOISE_FREE, VALIDATION
 from ..cosim.system import run_system
@@ -616,6 +617,5 @@ def run_budget(out, ssp_dir="ssp", stop_time=None, runs=VALIDATION, log=None):
     tuning = tuning_family(mid["C"], mid["Rs"])
     text = report(budgets, fixed, synth, trade, model, peaks, lags, tuning)
     text += f"\n\n(deasense budget, {time.time() - t0:.0f} s)\n"
-    with open(os.path.join(out, "budget.txt"), "w") as fh:
-        fh.write(text)
+    atomic_write(os.path.join(out, "budget.txt"), text)
     return text, (budgets, trade, model, peaks, fixed)

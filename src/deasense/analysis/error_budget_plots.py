@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..files import atomic_path
 from .accuracy import SETTLE_TIME
 from .cramer_rao import CONE_WIDTH, crb_closed_form, effective_noise, stroke_sensitivity
 from .error_budget import TRADEOFF_PERIODS, figures
@@ -90,5 +91,6 @@ def plot(budgets, trade, model, peaks_paper, fixed, path):
     ax.legend(fontsize=7)
     ax.set_title("noise floor along the stroke", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..files import atomic_path
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, VALIDATION
 
 MODEL_STYLE = {1: ("tab:green", "model 1: full (7)"), 2: ("tab:blue", "model 2: RC, forward Euler (20)"),
@@ -27,7 +28,8 @@ def _plt():
 
 def _save(fig, out, name, caption, figs):
     fig.tight_layout()
-    fig.savefig(out / name, dpi=100)
+    with atomic_path(out / name) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     _plt().close(fig)
     figs.append((name, caption))
 

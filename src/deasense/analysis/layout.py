@@ -18,6 +18,7 @@ the full record before it is thinned.
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 from pathlib import Path
 
@@ -38,6 +39,8 @@ def decimation(interval, step_size) -> int:
     """Rows to advance per saved row: ``interval`` in steps (0 or None: every step)."""
     if not interval:
         return 1
+    if not math.isfinite(interval) or interval < 0:
+        raise ValueError(f"the output interval {interval!r} s is not a finite, non-negative number")
     k = int(round(interval / step_size))
     if k < 1 or abs(k * step_size - interval) > 1e-6 * interval:
         raise ValueError(f"the output interval {interval:g} s is not a whole number of "

@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from ..files import atomic_path
 from .accuracy import LATE_FRACTION, SETTLE_TIME, late_error_figures, self_sensing_error
 
 #: Colours and widths: the measured stroke is a thick black line under a thin coloured
@@ -22,7 +23,8 @@ DPI = 110
 
 
 def _save(fig: Figure, path):
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
     return path
 
 

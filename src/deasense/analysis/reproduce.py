@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from . import bench
 from .accuracy import SETTLE_TIME, error_figures
 from ..cosim import project as projects
@@ -218,8 +219,8 @@ def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
     report["figures"] = figs.all_figures(out, benches, clean, vals, report)
     report["wall_s"] = time.perf_counter() - t_start
     report["quick"] = quick
-    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=1))
-    (out / "report.md").write_text(render_markdown(report))
+    atomic_write(out / "report.json", json.dumps(_jsonable(report), indent=1))
+    atomic_write(out / "report.md", render_markdown(report))
     log(f"reproduce: wrote {out / 'report.md'}, {out / 'report.json'} and "
         f"{len(report['figures'])} figures in {report['wall_s']:.0f} s")
     return report

@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..files import atomic_write
 from ..cosim import project as projects
 from ..cosim.experiments import EXPERIMENTS, NOISE_FREE, VALIDATION
 from ..cosim.masters import simulate
@@ -175,7 +176,7 @@ def table_iv(out: Path, project: projects.Project | None = None, master="runner"
         text += best_tables(done, runs, quiet_runs, table)
     text += "\n" + LATE_NOTE + ".\n"
     echo("\n" + text.rstrip("\n"))
-    (out / "table_iv.txt").write_text(text)
+    atomic_write(out / "table_iv.txt", text)
     files = [p for p in out.iterdir() if p.is_file()]
     interval = OUTPUT_INTERVAL if output_interval is None else output_interval
     echo(f"\n{out}/ holds {len(files)} files, {size_text(files)} (data: "

@@ -22,6 +22,8 @@ import zipfile
 from .. import __version__
 from ..core.errors import DeasenseError
 from ..cosim import project as projects
+from ..cosim.interrupt import Interrupted, watch
+from ..files import FolderInUse
 from ..cosim.runner import RunError
 from . import budget, build, calibrate, plot, reproduce, run, sweep, table, variables
 from .overrides import UsageError
@@ -52,7 +54,24 @@ def main(argv=None) -> int:
     if args.root is not None:
         projects.use_root(args.root)
     try:
-        return args.func(args)
+        # SIGINT / SIGTERM only set a flag: the masters stop at their next communication point
+        # (raising Interrupted); a signal that comes while no run is going stops the command
+        # after the step it is in, which then has written its files whole
+        with watch() as flag:
+            status = args.func(args)
+            if flag[0]:
+                raise Interrupted(flag[0], what="after the command's last step",
+                                  kept=["what it wrote above"])
+        return status
+    except Interrupted as exc:      # a master stopped at a communication point on SIGINT/SIGTERM
+        print(f"deasense: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:       # Ctrl-C outside any run
+        print("deasense: interrupted (SIGINT); nothing written", file=sys.stderr)
+        return 130
+    except FolderInUse as exc:
+        print(f"deasense: {exc}", file=sys.stderr)
+        return 1
     except (UsageError, RunError, DeasenseError, ValueError, zipfile.BadZipFile) as exc:
         print(f"deasense: {exc}", file=sys.stderr)
         return 1

@@ -2,12 +2,15 @@
 ``.npz`` over time, into a PNG with the units of the model descriptions."""
 from __future__ import annotations
 
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..analysis.plots import signals_figure
-from ..cosim.results import Result
+from ..cosim.results import Result, ResultFileWarning
+from ..files import atomic_path
 from .overrides import UsageError
 
 
@@ -23,17 +26,18 @@ def add_parser(sub):
 
 
 def load_table(path: Path):
-    """(time, {name: values}) of an fmpy CSV, a deasense CSV or NPZ."""
-    if path.suffix == ".npz":
+    """(time, {name: values}) of an fmpy CSV, a deasense CSV, NPZ or raw stream; a bad file
+    is a one-line :class:`~deasense.cosim.results.ResultFileError`, NaN and non-numeric cells
+    one warning line each on stderr (their count and the first of them)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResultFileWarning)
         r = Result.load(path)
-        return r.time, dict(r.signals)
-    data = np.genfromtxt(path, delimiter=",", names=True, deletechars="", dtype=float)
-    names = [n.strip('"') for n in data.dtype.names]
-    cols = {n: np.asarray(data[raw], dtype=float) for n, raw in zip(names, data.dtype.names)}
-    if "time" not in cols:
-        raise UsageError(f"{path} has no 'time' column (columns: {', '.join(names)})")
-    t = cols.pop("time")
-    return t, cols
+    for w in caught:
+        if issubclass(w.category, ResultFileWarning):
+            print(f"deasense plot: warning: {w.message}", file=sys.stderr)
+    if len(r.time) == 0:
+        raise UsageError(f"{path} holds no rows to plot")
+    return np.asarray(r.time, dtype=float), dict(r.signals)
 
 
 def cmd_plot(args):
@@ -50,7 +54,8 @@ def cmd_plot(args):
         chosen += [m for m in match if m not in chosen]
     out = Path(args.out) if args.out else path.with_suffix(".png")
     fig = signals_figure(t, {n: cols[n] for n in chosen}, title=path.name)
-    fig.savefig(out, dpi=110)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     more = (f" (the first 8 of {len(cols)} signals; name the ones you want)"
             if not args.names and len(cols) > 8 else "")
     print(f"wrote {out}: {', '.join(chosen)} over {t[0]:g}-{t[-1]:g} s{more}")

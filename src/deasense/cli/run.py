@@ -19,6 +19,7 @@ from ..cosim import ssp as sspfile
 from ..cosim.experiments import EXPERIMENTS
 from ..cosim.masters import MASTERS, simulate
 from ..cosim.runner import experiment_of
+from ..files import atomic_write, lock_folder
 from .common import interval_option, project
 from .overrides import UsageError, check_overrides, check_ssp, parse_set
 
@@ -41,8 +42,9 @@ def add_parser(sub):
     r.add_argument("--csv", action="store_true", help="write CSV beside the NPZ")
     interval_option(r)
     r.add_argument("--stream", metavar="FILE",
-                   help="write the rows (one per output interval) to FILE.npz or FILE.csv while "
-                        "running, memory flat whatever the length; no figures or plot")
+                   help="write the rows (one per output interval) to FILE.npz, FILE.csv or FILE.f64 "
+                        "while running, memory flat whatever the length, readable up to the last "
+                        "flush if the run is killed; no figures or plot")
     r.add_argument("--no-plot", action="store_true")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
@@ -116,8 +118,8 @@ def _run_streamed(args, ssp, values, interval):
     deasense.cosim.results.Result.load)."""
     if args.master == "stock":
         raise UsageError("--master stock cannot stream (fmpy's simulate_ssp keeps every step)")
-    if not str(args.stream).endswith((".npz", ".csv")):
-        raise UsageError(f"--stream {args.stream}: the file must end in .npz or .csv")
+    if not str(args.stream).endswith((".npz", ".csv", ".f64")):
+        raise UsageError(f"--stream {args.stream}: the file must end in .npz, .csv or .f64")
     t = time.perf_counter()
     result = simulate(ssp, args.master, progress=not args.quiet, stop_time=args.stop_time,
                       step_size=args.step_size, parameters=values, output_interval=interval,
@@ -142,6 +144,13 @@ def cmd_run(args):
         ssp, stop_time=args.stop_time, step_size=args.step_size, master=args.master,
         parameter_set=args.parameter_set, overrides=overrides)
     folder = Path(args.out) / RUNS_DIR / name
+    # held from before the run to the last file: a second run into the same folder is refused
+    # at once instead of mixing its files with this one's
+    with lock_folder(folder, "deasense run"):
+        return _run_into(args, ssp, values, name, folder, every)
+
+
+def _run_into(args, ssp, values, name, folder, every):
     t = time.perf_counter()
     result = simulate(ssp, args.master, progress=not args.quiet, stop_time=args.stop_time,
                       step_size=args.step_size, parameters=values)
@@ -165,7 +174,8 @@ def cmd_run(args):
         files.append(plot_closed_loop(result, folder / f"{ssp.stem}_control.png", name))
     written = (f"wrote {folder}/: " + ", ".join(f"{f.name} ({size_text([f])})" for f in files)
                + f"; data: {kept}" + (" (replaced the earlier run with the same settings)" if replaced else ""))
-    (folder / "summary.txt").write_text("\n".join(["deasense " + " ".join(args.argv), *lines, written]) + "\n")
+    atomic_write(folder / "summary.txt",
+                 "\n".join(["deasense " + " ".join(args.argv), *lines, written]) + "\n")
     for line in lines + [written]:
         print(line)
     return 0

@@ -6,9 +6,14 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
-
+from ..analysis.accuracy import SETTLE_TIME, sweep_figures
+from ..analysis.sweep_plots import plot_sweep
+from ..cosim import ssp as sspfile
+from ..cosim.interrupt import Interrupted
+from ..cosim.parallel import ClusterError
+from ..cosim.sweep import parse_grid, run_sweep
 from .common import project
+from .overrides import UsageError, check_overrides, check_ssp, parse_set
 
 
 def add_parser(sub):
@@ -35,7 +40,12 @@ def add_parser(sub):
                    help="use the Dask scheduler at ADDRESS (tcp://host:8786) instead of a local "
                         "cluster; its workers need deasense installed (docs/SWEEPS.md)")
     s.add_argument("--retry-failed", action="store_true",
-                   help="run again the points recorded with an error (crashed points always are)")
+                   help="run again the points recorded with an error or a timeout (crashed points "
+                        "always are)")
+    s.add_argument("--point-timeout", type=float, metavar="SECONDS",
+                   help="wall time one point may take before it is recorded with status timeout "
+                        "and its worker replaced (default: 60 s + 30 s per simulated second; "
+                        "inf: no limit)")
     s.add_argument("--out", required=True, help="folder of the results (and of the resume state)")
     s.add_argument("--no-plot", action="store_true")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -45,10 +55,6 @@ def add_parser(sub):
 
 def cmd_sweep(args):
     """`deasense sweep`: a parameter grid of an .ssp on Dask (see docs/SWEEPS.md)."""
-    from ..cosim import ssp as sspfile
-    from ..cosim.parallel import ClusterError
-    from ..cosim.sweep import parse_grid, run_sweep
-    from .overrides import UsageError, check_overrides, check_ssp, parse_set
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be at least 1")
     if args.workers is not None and args.scheduler:
@@ -63,17 +69,18 @@ def cmd_sweep(args):
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:
-        sweep = run_sweep(ssp, grids, args.out, stop_time=args.stop_time,
-                          master=args.master, workers=args.workers, scheduler=args.scheduler,
-                          parameters=fixed, retry_failed=args.retry_failed,
-                          progress=not args.quiet, plot=not args.no_plot)
+        sweep = run_sweep(ssp, grids, args.out, metrics=sweep_figures, settle_time=SETTLE_TIME,
+                          stop_time=args.stop_time, master=args.master, workers=args.workers,
+                          scheduler=args.scheduler, parameters=fixed,
+                          retry_failed=args.retry_failed, progress=not args.quiet,
+                          plot=None if args.no_plot else plot_sweep,
+                          point_timeout=args.point_timeout)
     except ClusterError as exc:
         print(f"deasense sweep: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: the finished points are stored in {Path(args.out) / 'points'}; "
-              "run the same command again to go on", file=sys.stderr)
-        return 130
+    except Interrupted as exc:
+        print(f"deasense sweep: {exc}; run the same command again to go on", file=sys.stderr)
+        return exc.exit_code
     n = len(sweep.rows)
     ok = [r for r in sweep.rows if r["status"] == "ok"]
     print(f"{n} points: {len(ok)} ok, {len(sweep.failed)} failed"

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
+from ..cosim.ssp import open_zip, read_member
 from .overrides import UsageError
 
 
@@ -18,6 +19,8 @@ def add_parser(sub):
 
 def variable_table(fmu_path) -> str:
     """Markdown table of an FMU's variables, from its model description."""
+    with open_zip(fmu_path) as z:       # one line for a file that is no FMU (ArchiveError)
+        read_member(z, "modelDescription.xml", str(fmu_path))
     md = read_model_description(str(fmu_path))
     fmt = lambda x: "" if x is None else str(x).replace("|", "/")  # noqa: E731
     order = {"input": 0, "output": 1, "parameter": 2}

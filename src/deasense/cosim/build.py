@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import cmath
 import math
-import os
 from pathlib import Path
 
+from ..files import atomic_write
 from ..fmu.build import build_fmu
 from ..fmu.table import BY_NAME, FMUS
 from . import project as projects
@@ -40,9 +40,7 @@ def write_estimator_example(dest: Path, stop: float = 0.05, h: float = 50e-6) ->
         v = 300.0 + 100.0 * math.sin(w * t)
         i = abs(i1) * math.sin(w * t + cmath.phase(i1))
         lines.append(f"{t!r},{v!r},{i!r}")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    atomic_write(path, "\n".join(lines) + "\n")
     return path
 
 

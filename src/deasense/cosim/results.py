@@ -227,7 +227,8 @@ def _load_csv(cls, path):
         raise ResultFileError(f"{path}: not a result CSV (not text)") from None
     if not header:
         raise ResultFileError(f"{path}: empty (no header line 'time,<names>')")
-    names = [n.strip() for n in header.split(",")]
+    # fmpy's CSVs quote their names ("time","plant.d")
+    names = [n.strip().strip('"') for n in header.split(",")]
     if names[0] != "time" or len(names) < 2 or any(not n for n in names) or \
             len(set(names)) != len(names):
         raise ResultFileError(f"{path}: the first line is not a header 'time,<names>' (got "

@@ -55,6 +55,7 @@ from . import ssp as sspfile
 from .interrupt import FLAG, Interrupted, watch
 from .recording import (Recorder, check_record, experiment_of, merge_parameters,  # noqa: F401
                         output_stride, recorded_outputs, result_meta)
+from .progress import ProgressBar
 from .results import Result
 
 MASTER = "deasense runner (Jacobi, fmpy FMU2Slave)"
@@ -67,38 +68,6 @@ class RunError(RuntimeError):
         super().__init__(message)
         self.partial = partial
         self.messages = list(messages)
-
-
-class _Progress:
-    """A one-line text progress bar on stderr (no extra dependency)."""
-
-    def __init__(self, total_steps, label, stream=None):
-        self.total = max(total_steps, 1)
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.t0 = _time.perf_counter()
-        # a terminal gets a live bar; a log file gets one line per 10 %
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.every = max(self.total // (200 if self.tty else 10), 1)
-        self.shown = None
-
-    def update(self, k):
-        self.shown = k
-        frac = k / self.total
-        elapsed = _time.perf_counter() - self.t0
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        text = (f"{self.label} [{bar:<30}] {100 * frac:5.1f}%  "
-                f"{elapsed:6.1f}s elapsed, ETA {eta:6.1f}s")
-        self.stream.write(("\r" + text) if self.tty else (text + "\n"))
-        self.stream.flush()
-
-    def close(self):
-        if self.shown != self.total:   # the last update may already have been the 100 % line
-            self.update(self.total)
-        if self.tty:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 def _looks_like_xml(path) -> bool:
@@ -304,7 +273,7 @@ class CoSimulation:
             self.close()
             raise Interrupted(signum, None, self.t0 + self.n * self.h,
                               what="while setting up the FMUs")
-        self._bar = _Progress(self.n, os.path.basename(self.path)) if progress else None
+        self._bar = ProgressBar(self.n, os.path.basename(self.path)) if progress else None
 
     def _setup(self, record, initial_connectors, stream_to):
         from fmpy.fmi1 import FMICallException
@@ -428,7 +397,7 @@ class CoSimulation:
         self._next = nxt
         if flag[0] and k < end:
             if bar:
-                bar.stream.write("\n")
+                bar.abandon()
                 self._bar = None
             raise Interrupted(flag[0], self.time, self.t0 + self.n * self.h,
                               kept=[self._stream] if self._stream else (),

@@ -86,6 +86,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from ..files import atomic_write, lock_folder
 from .interrupt import FLAG, Interrupted, watch
+from .progress import ProgressBar
 
 #: Version of the point record; part of every key, so a change of layout re-runs points.
 SCHEMA = 1
@@ -357,41 +358,6 @@ class SweepResult:
         return np.array([math.nan if r[name] is None else r[name] for r in self.rows])
 
 
-class _PointBar:
-    """Progress over points on stderr: a live line on a terminal, a line per point in a log."""
-
-    def __init__(self, total, done, stream=None):
-        self.total, self.done, self.failed = total, done, 0
-        self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.t0 = time.perf_counter()
-        self.ran = 0
-        self.every = max(total // 50, 1)
-
-    def update(self, label, record):
-        self.done += 1
-        self.ran += 1
-        if record["status"] != "ok":
-            self.failed += 1
-        elapsed = time.perf_counter() - self.t0
-        left = self.total - self.done
-        eta = elapsed / self.ran * left
-        frac = self.done / max(self.total, 1)
-        head = f"sweep [{'#' * int(30 * frac):<30}] {self.done}/{self.total} points"
-        tail = (f", {self.failed} failed" if self.failed else "") + \
-               f", {elapsed:.0f} s elapsed, ETA {eta:.0f} s"
-        if self.tty:
-            self.stream.write("\r" + head + tail + "\x1b[K")
-            if left == 0:
-                self.stream.write("\n")
-        elif record["status"] != "ok" or left == 0 or self.done % self.every == 0:
-            # a log: every failure, and about 50 lines over the sweep
-            what = (f"peak {record['peak']:.2f} %" if record["status"] == "ok"
-                    else f"{record['status']}: {record['error'][:160]}")
-            self.stream.write(f"{head}{tail}; {label}: {what}\n")
-        self.stream.flush()
-
-
 def _versions() -> dict:
     from importlib import metadata
     out = {"python": platform.python_version(), "platform": platform.platform()}
@@ -564,7 +530,8 @@ def _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, work
         "versions": _versions(),
     }
     result = SweepResult(out, grids, [], reused=len(points) - len(todo))
-    bar = _PointBar(len(points), len(points) - len(todo)) if progress and todo else None
+    bar = (ProgressBar(len(points), "sweep", unit="points", done=len(points) - len(todo), lines=50)
+           if progress and todo else None)
     labels = [", ".join(f"{k}={v!r}" for k, v in p.items()) for p in points]
     stopped = None
     try:
@@ -593,7 +560,7 @@ def _sweep(ssp, grids, out, structure, points, fixed, stop_time, h, master, work
             raise
     if stopped:
         if bar is not None:
-            bar.stream.write("\n")
+            bar.abandon()
         done = sum(r["status"] != "pending" for r in result.rows)
         raise Interrupted(stopped, what=f"after {done} of {len(points)} points",
                           kept=[store] + [result.files[k] for k in ("csv", "json")
@@ -669,7 +636,10 @@ def _store(record, i, tasks, keys, labels, digest, store, records, bar, result) 
     records[keys[i]] = record
     result.ran += 1
     if bar:
-        bar.update(labels[i], record)
+        ok = record["status"] == "ok"
+        what = (f"peak {record['peak']:.2f} %" if ok and "peak" in record
+                else "ok" if ok else f"{record['status']}: {str(record.get('error', ''))[:160]}")
+        bar.step(f"; {labels[i]}: {what}", failed=not ok)
 
 
 #: The topic of the events by which a worker says it starts a point (its clock starts).
