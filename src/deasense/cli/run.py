@@ -5,6 +5,7 @@ results in their own folder ``<out>/runs/<run name>/``.
 """
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from ..cosim import ssp as sspfile
 from ..cosim.experiments import EXPERIMENTS
 from ..cosim.masters import MASTERS, simulate
 from ..cosim.runner import experiment_of
-from ..files import atomic_write, lock_folder
+from ..files import LOCK_NAME, atomic_write, lock_folder
 from .common import interval_option, project
 from .overrides import UsageError, check_overrides, check_ssp, parse_set
 
@@ -146,8 +147,14 @@ def cmd_run(args):
     folder = Path(args.out) / RUNS_DIR / name
     # held from before the run to the last file: a second run into the same folder is refused
     # at once instead of mixing its files with this one's
-    with lock_folder(folder, "deasense run"):
-        return _run_into(args, ssp, values, name, folder, every)
+    fresh = not folder.exists()
+    try:
+        with lock_folder(folder, "deasense run"):
+            return _run_into(args, ssp, values, name, folder, every)
+    finally:
+        # a run stopped before writing leaves no folder behind that it made for itself
+        if fresh and folder.is_dir() and {p.name for p in folder.iterdir()} <= {LOCK_NAME}:
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _run_into(args, ssp, values, name, folder, every):
