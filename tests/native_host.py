@@ -14,7 +14,19 @@ from fmpy.fmi2 import FMU2Slave
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-FMUSIM = ROOT.parent / "shared" / "tools" / "fmusim" / "fmusim"
+
+
+def _find_fmusim() -> Path:
+    """The Reference-FMUs host in ``shared/tools/fmusim`` beside the checkout (or beside
+    a folder above it, for a git worktree); a path that does not exist if there is none."""
+    for folder in ROOT.parents:
+        candidate = folder / "shared" / "tools" / "fmusim" / "fmusim"
+        if candidate.exists():
+            return candidate
+    return ROOT.parent / "shared" / "tools" / "fmusim" / "fmusim"
+
+
+FMUSIM = _find_fmusim()
 #: a folder name that needs percent-encoding in a file URI: '+', '(', ')', ' ' and non-ASCII
 AWKWARD = "deasense+native (ü é)"
 

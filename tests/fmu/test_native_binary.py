@@ -1,5 +1,5 @@
-"""The FMUs' own FMI 2 binary (src/deasense/fmu/native/fmi2_python.c) through fmpy's
-FMU2Slave with loggingOn=False: each status rule of issue 10 (status, message received,
+"""The FMUs' own FMI 2 binary (src/deasense/fmu/native/, FMI 2 front end) through fmpy's
+FMU2Slave with loggingOn=False: each status rule (status, message received,
 instance usable and unchanged afterwards), FMU states, resource URIs, instantiation
 failures, and the fallback to pythonfmu's binary without a compiler.
 
