@@ -1,5 +1,6 @@
-"""Test helpers for the FMUs' native FMI 2 binary: an fmpy host that records every logger
-call, the minimal C host of tests/c_host compiled on demand, percent-encoding folders."""
+"""Test helpers for the FMUs' native FMI 2 and FMI 3 binaries: fmpy hosts that record every
+logger call, the minimal C host of tests/c_host compiled on demand, percent-encoding
+folders."""
 from __future__ import annotations
 
 import ctypes
@@ -105,25 +106,90 @@ class Host:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
+class Host3:
+    """One FMI 3 instance in fmpy's FMU3Slave (loggingOn=False unless asked);
+    ``messages`` holds (status, category, text) of every logger call; ``call(fn, *args)``
+    returns the status instead of raising."""
+
+    def __init__(self, fmu: Path, folder: Path, name="inst", logging_on=False):
+        from fmpy.fmi3 import FMU3Slave
+        self.md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.dir = extract(fmu, folder)
+        self.messages = []
+
+        def log(env, status, category, message):
+            self.messages.append((status, (category or b"").decode(), message.decode()))
+
+        self._log = log
+        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=str(self.dir),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(loggingOn=logging_on, logMessage=log)
+
+    def call(self, fn, *args):
+        try:
+            getattr(self.fmu, fn)(*args)
+        except FMICallException as exc:
+            return exc.status
+        return OK
+
+    def init(self, start_time=0.0, **params):
+        for k, v in params.items():
+            self.set(k, v)
+        self.fmu.enterInitializationMode(startTime=start_time)
+        return self.call("exitInitializationMode")
+
+    def set(self, name, value):
+        if self.vars[name].type == "Int32":
+            self.fmu.setInt32([self.vr[name]], [int(value)])
+        else:
+            self.fmu.setFloat64([self.vr[name]], [float(value)])
+
+    def get(self, *names):
+        return self.fmu.getFloat64([self.vr[n] for n in names])
+
+    def outputs(self):
+        return self.get(*[v.name for v in self.md.modelVariables
+                          if v.causality == "output" and v.type == "Float64"])
+
+    def errors_since(self, n):
+        return [m for s, _, m in self.messages[n:] if s >= ERROR]
+
+    def close(self):
+        try:
+            self.call("terminate")
+            self.fmu.freeInstance()
+        finally:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+
 def compile_c_host(out_dir: Path) -> Path | None:
-    """tests/c_host/mini_host.c compiled with gcc (None without a compiler)."""
-    from deasense.fmu.native.compile import find_compiler, fmi2_headers
+    """tests/c_host/mini_host.c (FMI 2 and FMI 3) compiled with gcc (None without a compiler)."""
+    from deasense.fmu.native.compile import find_compiler, fmi_headers
     cc = find_compiler()
-    if not cc or fmi2_headers() is None:
+    if not cc or fmi_headers(2) is None or fmi_headers(3) is None:
         return None
     exe = Path(out_dir) / "mini_host"
     if not exe.exists():
-        subprocess.run([*cc, "-O1", "-Wall", f"-I{fmi2_headers()}", "-o", str(exe),
-                        str(HERE / "c_host" / "mini_host.c"), "-ldl", "-lpthread"], check=True)
+        subprocess.run([*cc, "-O1", "-Wall", f"-I{fmi_headers(2)}", f"-I{fmi_headers(3)}",
+                        "-o", str(exe), str(HERE / "c_host" / "mini_host.c"), "-ldl",
+                        "-lpthread"], check=True)
     return exe
 
 
 def c_host_command(exe: Path, folder: Path, steps: int, reals=(), ints=(), outs=(), extra=()):
-    """The mini_host command line for the FMU extracted in ``folder``."""
+    """The mini_host command line for the FMU extracted in ``folder`` (FMI 2: a file URI of
+    the resources; FMI 3: their native path, as the standards say)."""
     md = read_model_description(str(folder / "modelDescription.xml"))
     ident = md.coSimulation.modelIdentifier
-    cmd = [str(exe), str(folder / "binaries" / "linux64" / f"{ident}.so"), md.guid,
-           (folder / "resources").resolve().as_uri(), str(steps)]
+    if md.fmiVersion.startswith("3"):
+        cmd = [str(exe), str(folder / "binaries" / "x86_64-linux" / f"{ident}.so"), md.guid,
+               str((folder / "resources").resolve()) + "/", str(steps), "--fmi3"]
+    else:
+        cmd = [str(exe), str(folder / "binaries" / "linux64" / f"{ident}.so"), md.guid,
+               (folder / "resources").resolve().as_uri(), str(steps)]
     for vr, v in reals:
         cmd += ["--real", f"{vr}={v!r}"]
     for vr, v in ints:

@@ -1,4 +1,5 @@
-"""FMI 3.0 builds (pythonfmu3) of the three FMUs: clean, the cores' numbers, exact state.
+"""FMI 3.0 builds (pythonfmu3, the project's FMI 3 binary) of the FMUs: clean, the cores'
+numbers, exact state.
 
 The FMI 3 FMUs are built once per session into a temporary folder with
 :func:`deasense.fmu.build.build_fmu` (``fmi=3``); the FMI 2 ones for the mixed-process test
@@ -32,6 +33,7 @@ H = ref.H
 N = ref.N
 NAMES = list(ref.CASES)
 DISCARD = 2
+ERROR = 3
 
 
 class FMU3Driver:
@@ -240,7 +242,7 @@ def test_non_finite_input_is_refused_and_loses_nothing(fmus3, name):
         bad = dict(inputs(20), **{first_input: float("nan")})
         with pytest.raises(FMICallException) as exc:
             fmu.step(20 * H, H, **bad)
-        assert exc.value.status == DISCARD  # fmi3Discard: same state as before, may continue
+        assert exc.value.status == ERROR  # the project's rule: a refused step is fmi3Error
         assert any(first_input in m and "not finite" in m and s == 3  # logged as fmi3Error
                    for s, m in fmu.messages), fmu.messages
         assert fmu.get(*outs, "time") == other.get(*outs, "time")  # nothing changed
@@ -256,25 +258,23 @@ def test_non_finite_input_is_refused_and_loses_nothing(fmus3, name):
 @pytest.mark.parametrize("name,param,value", [("SelfSensingEstimator", "mu", 1.5),
                                               ("DEAPlant", "drive", 7)])
 def test_out_of_range_parameter_is_refused_with_its_name(fmus3, name, param, value):
-    _, _, inputs, _ = ref.CASES[name]
-    fmu = FMU3Driver(fmus3[name], parameters={param: value})
-    try:
-        assert any(param in m for _, m in fmu.messages), fmu.messages
-        with pytest.raises(FMICallException) as exc:
-            fmu.step(0.0, H, **inputs(0))
-        assert exc.value.status == DISCARD
-    finally:
-        fmu.close()
+    """Refused by fmi3ExitInitializationMode (fmi3Error), not at the first step."""
+    with pytest.raises(FMICallException) as exc:
+        FMU3Driver(fmus3[name], parameters={param: value})
+    assert exc.value.status == ERROR
 
 
-def test_start_time_is_not_passed_on_by_pythonfmu3(fmus3):
-    """pythonfmu3 0.3.4 drops fmi3EnterInitializationMode's startTime: the cores start at 0,
-    and the plant refuses a first step elsewhere with a message (not a wrong result)."""
+def test_start_time_reaches_the_cores(fmus3):
+    """fmi3EnterInitializationMode's startTime is the cores' t0 (pythonfmu3's own binary
+    dropped it): the plant steps from t = 1 s and refuses a step from t = 0."""
     fmu = FMU3Driver(fmus3["DEAPlant"], start_time=1.0)
     try:
+        assert fmu.get("time") == 1.0
         with pytest.raises(FMICallException):
-            fmu.step(1.0, H, **ref.plant_inputs(0))
-        assert any("plant is at t = 0 s" in m for _, m in fmu.messages), fmu.messages
+            fmu.step(0.0, H, **ref.plant_inputs(0))
+        assert any("plant is at t = 1 s" in m for _, m in fmu.messages), fmu.messages
+        fmu.step(1.0, H, **ref.plant_inputs(0))
+        assert fmu.get("time") == 1.0 + H
     finally:
         fmu.close()
 
@@ -337,14 +337,16 @@ sys.path[:0] = {paths!r}
 from test_fmi3 import FMU3Driver
 from fmpy.fmi1 import FMICallException
 d = FMU3Driver({path!r})
-d.fmu.setFloat64([d.vars["drive"].valueReference], [1.0])   # an Int32 reference
-d.fmu.getFloat64([9999])                                     # an unknown one
-d.fmu.setFMUState(d.fmu.deserializeFMUState(b"not a state"))
-try:
-    d.step(0.0, 5e-5, v=1.0, d_in=0.0)
-    print("step accepted")
-except FMICallException as e:
-    print("status", e.status)
+for call in (lambda: d.fmu.setFloat64([d.vars["drive"].valueReference], [1.0]),  # an Int32
+             lambda: d.fmu.getFloat64([9999]),                                     # unknown
+             lambda: d.fmu.deserializeFMUState(b"not a state")):
+    try:
+        call()
+        print("accepted")
+    except FMICallException as e:
+        print("status", e.status)
+d.step(0.0, 5e-5, v=1.0, d_in=0.0)
+print("step accepted")
 for s, m in d.messages:
     print(s, m)
 d.close()
@@ -352,18 +354,18 @@ print("closed")
 """
 
 
-def test_host_misuse_is_logged_not_fatal(fmus3):
-    """An escaping exception would be fmi3Fatal and crash fmi3FreeInstance (pythonfmu3
-    releases the instance twice); a wrong reference or a corrupt state is logged instead
-    and every later step is refused.  In a subprocess: a regression must not kill pytest."""
+def test_host_misuse_is_an_error_not_fatal(fmus3):
+    """A wrong reference or a corrupt state is fmi3Error with a message, and the instance
+    goes on (pythonfmu3's own binary made an escaping exception fmi3Fatal and crashed at
+    fmi3FreeInstance).  In a subprocess: a regression must not kill pytest."""
     code = _MISUSE.format(paths=[str(Path(__file__).parent), str(Path(__file__).parents[1]),
                                   str(ROOT / "src")],
                           path=str(fmus3["DEAPlant"]))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     out = proc.stdout
     assert proc.returncode == 0 and "closed" in out, out + proc.stderr
-    assert f"status {DISCARD}" in out
-    assert "set_float64 of value reference(s) [" in out and "not of type Float64" in out
-    assert "get_float64 of value reference(s) [9999]" in out
-    assert "cannot decode a serialized FMU state" in out
+    assert out.count(f"status {ERROR}") == 3 and "step accepted" in out, out
+    assert "is of type Int32, not Float64" in out
+    assert "unknown value reference 9999" in out
+    assert "too short to be a serialized FMU state" in out
     assert "Fatal" not in out

@@ -127,9 +127,9 @@ def build_fmu(name: str, dest: Path, fmi: int = 2) -> Path:
         dest.mkdir(parents=True, exist_ok=True)
         target = dest / f"{name}.fmu"
         shutil.move(str(built), str(target))
-    if fmi == 2:  # the project's own binary replaces pythonfmu's (falls back with a warning)
-        from .native.compile import install_native_binary
-        install_native_binary(target)
+    # the project's own binary replaces pythonfmu's / pythonfmu3's (falls back with a warning)
+    from .native.compile import install_native_binary
+    install_native_binary(target)
     return target
 
 

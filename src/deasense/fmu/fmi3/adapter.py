@@ -1,44 +1,45 @@
 """The generic pythonfmu3 adapter: one core, declared once, exposed through FMI 3.0 CS.
 
-The FMI 3.0 twin of :mod:`deasense.fmi.base`.  An FMU class is
+The FMI 3.0 twin of :mod:`deasense.fmu.fmi2.adapter`.  An FMU class is
 ``class X(CoreAdapter3): CORE = XCore``; the variables (Float64, Int32 for integer
 parameters), units, ranges, descriptions, model structure, parameter validation,
 error reporting and FMU state all come from the core's declarations
-(:mod:`deasense.params`), so the adapter adds no behaviour of its own.
+(:mod:`deasense.core.params`), so the adapter adds no behaviour of its own.
 
-Measured with pythonfmu3 0.3.4 (see tests/test_fmi3.py):
+No exception ever leaves this adapter: a refused step logs an error-category message
+(naming the input, the value and the time) and returns False, leaving the core
+untouched, so the host may correct the input and repeat the step.  Invalid parameters
+are logged when initialization ends and ``exit_initialization_mode`` returns False; a
+refused FMU state returns False from ``_set_fmu_state``.
 
-* ``do_step`` returning False is reported as ``fmi3Discard`` ("not successful, the
-  FMU is in the same state as before the call, the computation can continue");
-  an object with a ``status`` attribute (``Fmi3StepResult``) is passed through as
-  is.  Every other callback can only return ``fmi3OK`` or, when a Python
-  exception escapes, ``fmi3Fatal`` -- after which pythonfmu3 has released the
-  instance's Python objects and ``fmi3FreeInstance`` releases them once more.
-  So no exception ever leaves this adapter: a refused step logs an
-  error-category message (naming the input, the value and the time) and returns
-  False, leaving the core untouched, so the host may correct the input and
-  repeat the step.  Invalid parameters are reported when initialization ends and
-  every later step is refused with the same message.
-* The start time given to ``fmi3EnterInitializationMode`` is not passed on to
-  Python (``setup_experiment`` is never called), so the cores are initialized at
-  t0 = 0 (the DefaultExperiment start time).  A core that checks its time (the
-  plant) refuses a first step at another time with a message saying so.
-* The same holds for the value accessors: pythonfmu3 raises TypeError/KeyError for
-  a value reference of another type or an unknown one, so they are guarded here
-  (logged as an error; every later step is refused), as is ``_set_fmu_state``
-  and the decoding of a serialized state.
-* FMI 3.0 requires exactly one independent variable (``fmpy validate``): ``time``,
-  value reference 0, the last communication point (t0, then t + h after each
-  accepted step), part of the FMU state.  The other variables follow in the order
-  of the FMI 2 model description (so their value references are one higher).
-* ``fmi3Reset`` constructs a new instance of the class (``__init__`` again).
-* FMU state is the Python object returned by ``_get_fmu_state``; serialization is
-  ``json.dumps`` of it (the cores' states are JSON-serialisable by contract).
+Statuses: the FMUs' binary is the project's own (``deasense/fmu/native``, its FMI 3
+front end), which maps each False to fmi3Error, checks value references, types and
+causalities itself, and passes the start time of ``fmi3EnterInitializationMode`` to
+:meth:`CoreAdapter3.setup_experiment`.  With pythonfmu3's binary (the fallback without a
+C compiler, measured with pythonfmu3 0.3.4):
+
+* a False ``do_step`` is ``fmi3Discard``; every other callback can only return
+  ``fmi3OK`` or, when a Python exception escapes, ``fmi3Fatal`` (after which
+  pythonfmu3 releases the instance's Python objects twice and crashes the host at
+  ``fmi3FreeInstance``), so invalid parameters show at the first step;
+* the start time never reaches Python: the cores start at t0 = 0;
+* pythonfmu3 raises TypeError/KeyError for a value reference of another type or an
+  unknown one, so the accessors are guarded here (logged as an error; every later step
+  is refused), as is the decoding of a serialized state.
+
+FMI 3.0 requires exactly one independent variable (``fmpy validate``): ``time``, value
+reference 0, the last communication point (t0, then t + h after each accepted step),
+part of the FMU state.  The other variables follow in the order of the FMI 2 model
+description (so their value references are one higher).  ``fmi3Reset`` constructs a
+new instance of the class (``__init__`` again).  FMU state is the Python object returned
+by ``_get_fmu_state``; serialization is ``json.dumps`` of it (the cores' states are
+JSON-serialisable by contract).
 """
 from __future__ import annotations
 
 import ctypes
 import math
+from operator import attrgetter
 from xml.etree.ElementTree import SubElement
 
 from pythonfmu3 import (DefaultExperiment, Float64, Fmi3Causality, Fmi3Initial, Fmi3Slave,
@@ -65,6 +66,9 @@ class CoreAdapter3(CoreBinding, Fmi3Slave):
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=self.STOP_TIME,
                                                     step_size=self.STEP_SIZE)
         self._bind_core()
+        self._fast_get = {}
+        self._out_vr = None
+        self._outputs = frozenset(o.name for o in self.CORE.OUTPUTS)
         used = set()
         # FMI 3.0 requires exactly one independent variable: the time of the last
         # communication point (t0, then t + h after each accepted step).
@@ -104,9 +108,13 @@ class CoreAdapter3(CoreBinding, Fmi3Slave):
         return unit
 
     # ---- FMI life cycle: the shared CoreBinding does the work -------------------------
-    # (pythonfmu3 never calls setup_experiment: the start time stays 0, see above)
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        # called by the project's binary from fmi3EnterInitializationMode (pythonfmu3's
+        # binary never calls it: the start time stays 0)
+        self._t0 = float(start_time)
+
     def exit_initialization_mode(self):
-        self._exit_initialization()
+        return self._exit_initialization()
 
     def do_step(self, current_time, step_size):
         return self._step(current_time, step_size)
@@ -115,9 +123,33 @@ class CoreAdapter3(CoreBinding, Fmi3Slave):
         return self._state()
 
     def _set_fmu_state(self, state):
-        self._restore(state)
+        return self._restore(state)
+
+    def get_float64(self, vrs):
+        # The host reads the same outputs every step; pythonfmu3's get_float64 looks up,
+        # type-checks and calls one getter per variable.  A request for outputs only is
+        # answered by one attrgetter over the core (cached per request), the rest by the
+        # guarded pythonfmu3 accessor.
+        key = tuple(vrs)
+        get = self._fast_get.get(key)
+        if get is None:
+            if not key or len(self._fast_get) >= 64:
+                return self._guarded_get_float64(vrs)
+            names = self._output_names(key)
+            if names is None:
+                return self._guarded_get_float64(vrs)
+            get = self._fast_get[key] = attrgetter(*names)
+        values = get(self._core)
+        return list(map(float, values)) if len(key) > 1 else [float(values)]
+
+    def _output_names(self, key):
+        if self._out_vr is None:
+            self._out_vr = {vr: v.name for vr, v in self.vars.items() if v.name in self._outputs}
+        names = [self._out_vr.get(vr) for vr in key]
+        return None if None in names else names
 
     # ---- value access: a wrong value reference must not become fmi3Fatal ------------
+    # (the project's binary never passes one; this guards pythonfmu3's binary)
     # pythonfmu3 raises TypeError/KeyError for a reference of another type or an unknown
     # one; escaping, that is fmi3Fatal and fmi3FreeInstance then crashes the host
     # (measured).  Instead the call is logged as an error and the instance refuses
@@ -187,8 +219,9 @@ def _guarded_setter(name):
     return setter
 
 
-for _name, _zero in (("get_float64", math.nan), ("get_int32", 0), ("get_int64", 0),
-                     ("get_uint64", ctypes.c_uint64(0)), ("get_boolean", False), ("get_string", "")):
+CoreAdapter3._guarded_get_float64 = _guarded_getter("get_float64", math.nan)
+for _name, _zero in (("get_int32", 0), ("get_int64", 0), ("get_uint64", ctypes.c_uint64(0)),
+                     ("get_boolean", False), ("get_string", "")):
     setattr(CoreAdapter3, _name, _guarded_getter(_name, _zero))
 for _name in ("set_float64", "set_int32", "set_int64", "set_uint64", "set_boolean", "set_string"):
     setattr(CoreAdapter3, _name, _guarded_setter(_name))

@@ -36,6 +36,7 @@ static const Flavor FMI2 = {
     .token_name = "GUID",
     .location_name = "fmuResourceLocation",
     .python_prelude = "_BASES = ('Fmi2Slave',)\n"
+                      "_EXPORTER, _MIN_PYTHON = 'pythonfmu', (3, 8)\n"
                       "_KINDS = {'Real': 0, 'Integer': 1, 'Boolean': 2, 'String': 3}\n",
     .type_names = {[T_FLOAT64] = "Real", [T_INT32] = "Integer", [T_BOOLEAN] = "Boolean",
                    [T_STRING] = "String", [T_INT64] = "unsupported type",

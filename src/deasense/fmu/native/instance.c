@@ -24,7 +24,7 @@ const char *const CAUSALITY_NAME[] = {"parameter", "calculated parameter", "inpu
 
 /* ------------------------------------------------------------------------------------
  * The binary's Python side: loading the slave class and describing its variables.
- * The front end's prelude defines _BASES and _KINDS.
+ * The front end's prelude defines _BASES, _KINDS, _EXPORTER and _MIN_PYTHON.
  * ---------------------------------------------------------------------------------- */
 _Static_assert(T_OTHER == 14, "HELPER_SOURCE's _OTHER");
 static const char HELPER_SOURCE[] =
@@ -38,6 +38,11 @@ static const char HELPER_SOURCE[] =
     "            and any(b.__name__ in _BASES for b in obj.__mro__)\n"
     "            and not getattr(obj, '__abstractmethods__', None))\n"
     "def load(resources, module_name, model_identifier):\n"
+    "    if sys.version_info < _MIN_PYTHON:\n"
+    "        need = '.'.join(map(str, _MIN_PYTHON))\n"
+    "        raise RuntimeError(f'{_EXPORTER} in this FMU needs Python >= {need}, this is '\n"
+    "                           f'{sys.version.split()[0]} (set DEASENSE_LIBPYTHON to a '\n"
+    "                           'newer libpython)')\n"
     "    mod = sys.modules.get(module_name)\n"
     "    if mod is None:\n"
     "        # on sys.path only while the entry module imports: no growth per instance\n"
@@ -403,8 +408,7 @@ static char *check_instantiation(const Flavor *F, const Instantiation *a, char *
 }
 
 Instance *instance_create(const Flavor *F, const Instantiation *given) {
-    Instantiation a = *given;
-    if (!a.log.callback) return NULL;  /* nowhere to say why */
+    Instantiation a = *given;  /* without a logger (FMI 3 allows it) messages are dropped */
     a.name = a.name && *a.name ? a.name : "";
     if (!*a.name) {
         log_error_to(&a.log, a.name, "%s: the instance name is empty", a.function);

@@ -48,8 +48,9 @@ typedef struct {
     const char *binary_version;  /* told with loggingOn */
     const char *token_name;      /* "GUID" */
     const char *location_name;   /* "fmuResourceLocation" */
-    /* Python defining _BASES (the slave base class names) and _KINDS (variable class
-     * name -> type above), prepended to the binary's Python helper */
+    /* Python defining _BASES (the slave base class names), _KINDS (variable class name
+     * -> type above), _EXPORTER and _MIN_PYTHON (the exporter's Python code in the FMU
+     * and the oldest Python it runs on), prepended to the binary's Python helper */
     const char *python_prelude;
     const char *type_names[T_COUNT];  /* in messages: "Real" */
     const char *c_type_names[T_COUNT]; /* in messages: "fmi2Integer" */
