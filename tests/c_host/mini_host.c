@@ -12,7 +12,12 @@
  *     --start-time T         the experiment's start time (default 0)
  *     --threads              alternate the steps between two host threads
  *     --misuse               before the run, make a series of invalid calls (each must
- *                            return an error status, never crash)
+ *                            return an error status, never crash); after initialization,
+ *                            set the first --real to NaN: refused at once (a fixed
+ *                            parameter) or by the next step (an input), then restored
+ *     --bad-real VR=VALUE    an invalid parameter value: set in initialization mode, the
+ *                            exit must be an error; then the --real values are set again
+ *                            and the exit retried
  *     --state                save the FMU state after half the steps, serialize it, run
  *                            on, then restore the deserialized state and repeat the second
  *                            half (the repeated lines are printed again)
@@ -21,6 +26,7 @@
  * Prints "t v1 v2 ..." per step with %.17g, messages on stderr; exit 0 on success.
  */
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -333,6 +339,17 @@ static int misuse(Run *r) {
     return bad;
 }
 
+/* After initialization: the first start value set to NaN must be refused, by the setter
+ * (a fixed parameter) or by the step (an input), and change nothing. */
+static int refuse_nan(Run *r, unsigned vr, double good) {
+    double nan = NAN;
+    int s = api.set_real(r->c, &vr, 1, &nan);
+    if (s == ERROR_STATUS) return 0;  /* a fixed parameter after initialization */
+    if (s > WARNING_STATUS) return 1;
+    if (expect_error("step with a NaN input", api.do_step(r->c, r->t, r->h))) return 1;
+    return api.set_real(r->c, &vr, 1, &good) > WARNING_STATUS;
+}
+
 /* Half the steps, the state saved and serialized, the other half, then the deserialized
  * state restored and the second half again. */
 static int run_with_state(Run *r, int n, int threads) {
@@ -363,9 +380,9 @@ int main(int argc, char **argv) {
     }
     int logging_on = 0, fmi3 = 0, threads = 0, with_misuse = 0, with_state = 0;
     double t0 = 0.0;
-    unsigned rvr[MAXV], ivr[MAXV];
-    double rval[MAXV];
-    int ival[MAXV], nr = 0, ni = 0;
+    unsigned rvr[MAXV], ivr[MAXV], bvr[MAXV];
+    double rval[MAXV], bval[MAXV];
+    int ival[MAXV], nr = 0, ni = 0, nb = 0;
     Run r = {0};
     r.h = 5e-5;
     for (int i = 5; i < argc; i++) {
@@ -386,6 +403,13 @@ int main(int argc, char **argv) {
             if (sscanf(argv[++i], "%u=%lf", &vr, &v) == 2 && nr < MAXV) {
                 rvr[nr] = vr;
                 rval[nr++] = v;
+            }
+        } else if (!strcmp(argv[i], "--bad-real") && i + 1 < argc) {
+            unsigned vr;
+            double v;
+            if (sscanf(argv[++i], "%u=%lf", &vr, &v) == 2 && nb < MAXV) {
+                bvr[nb] = vr;
+                bval[nb++] = v;
             }
         } else if (!strcmp(argv[i], "--int") && i + 1 < argc) {
             unsigned vr;
@@ -415,11 +439,17 @@ int main(int argc, char **argv) {
     if (nr && api.set_real(r.c, rvr, (size_t)nr, rval) > WARNING_STATUS) bad = 1;
     if (ni && api.set_int(r.c, ivr, (size_t)ni, ival) > WARNING_STATUS) bad = 1;
     if (api.start(r.c, t0) > WARNING_STATUS) bad = 1;
+    if (nb && !bad) {  /* refused by the exit, which may then be retried */
+        bad |= api.set_real(r.c, bvr, (size_t)nb, bval) > WARNING_STATUS;
+        bad |= expect_error("exit with an invalid parameter", api.exit_init(r.c));
+        bad |= nr && api.set_real(r.c, rvr, (size_t)nr, rval) > WARNING_STATUS;
+    }
     if (bad || api.exit_init(r.c) > WARNING_STATUS) {
         fprintf(stderr, "initialization failed\n");
         api.free_instance(r.c);
         return 4;
     }
+    if (with_misuse && nr) bad |= refuse_nan(&r, rvr[0], rval[0]);
     bad |= with_state ? run_with_state(&r, n, threads) : steps(&r, n, threads);
     if (api.terminate(r.c) > WARNING_STATUS) bad = 1;
     api.free_instance(r.c);

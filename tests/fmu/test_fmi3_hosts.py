@@ -45,6 +45,8 @@ def fmusim(work, fmu, *args, timeout=300):
 @pytest.mark.parametrize("name", table_names())
 def test_fmusim_runs_every_fmi3_fmu_like_fmpy_to_the_last_digit(fmus3, tmp_path, name):
     from fmpy import read_csv, simulate_fmu
+    if name not in fmus3:
+        pytest.skip(f"fmus/fmi3/{name}.fmu is not built")
     work = tmp_path / AWKWARD
     work.mkdir()
     fmu = work / f"{name}.fmu"
@@ -161,8 +163,11 @@ def fmpy_reference(fmu, steps, reals, ints, outs, folder, t0=0.0):
 @pytest.mark.parametrize("name", table_names())
 def test_c_host_runs_every_fmi3_fmu_like_fmpy_across_threads_misuse_and_state(fmus3, c_host,
                                                                              tmp_path, name):
-    """200 steps alternating between two host threads after 450 invalid calls, the state
-    saved at step 100, serialized, restored after step 200 and the second half repeated."""
+    """200 steps alternating between two host threads after 450 invalid calls and a NaN
+    refused after initialization, the state saved at step 100, serialized, restored after
+    step 200 and the second half repeated."""
+    if name not in fmus3:
+        pytest.skip(f"fmus/fmi3/{name}.fmu is not built")
     d = extract(fmus3[name], tmp_path / AWKWARD / name)
     reals, ints, outs = c_host_case(fmus3[name])
     cmd = c_host_command(c_host, d, 200, reals, ints, outs,
@@ -172,6 +177,36 @@ def test_c_host_runs_every_fmi3_fmu_like_fmpy_across_threads_misuse_and_state(fm
     assert "fmi3DoStep is not allowed" in proc.stderr  # the misuse was reported
     ref = fmpy_reference(fmus3[name], 200, reals, ints, outs, tmp_path / "ref", t0=0.125)
     assert parse(proc.stdout) == ref + ref[100:]
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("name,param,bad,good", [("Amplifier", "v_max", -5.0, 2500.0),
+                                                 ("SelfSensingEstimator", "mu", 0.0, 0.7),
+                                                 ("PositionController", "Kp", -1.0, 120.0)])
+def test_c_host_sees_an_invalid_parameter_refused_at_exit_and_a_corrected_retry(
+        fmus3, built, c_host, tmp_path, fmi, name, param, bad, good):
+    """The exit of initialization mode with an invalid parameter is an error; the instance
+    stays in initialization mode, the corrected value is set and the exit retried: the run
+    then equals fmpy's with the good value from the start."""
+    from fmpy import read_model_description
+    fmu = fmus3[name] if fmi == 3 else built["fmus"][name]
+    vr = {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}
+    d = extract(fmu, tmp_path / AWKWARD / name)
+    if fmi == 2:
+        from test_native_hosts import c_host_case as case2, fmpy_reference as reference2
+        reals, ints, outs = case2(fmu)
+    else:
+        reals, ints, outs = c_host_case(fmu)
+    reals = reals + [(vr[param], good)]
+    cmd = c_host_command(c_host, d, 50, reals, ints, outs, ["--bad-real", f"{vr[param]}={bad!r}"])
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=clean_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert param in proc.stderr and "[3]" in proc.stderr, proc.stderr
+    if fmi == 2:
+        ref = parse("\n".join(reference2(fmu, 50, reals, ints, outs, tmp_path / "ref")))
+    else:
+        ref = fmpy_reference(fmu, 50, reals, ints, outs, tmp_path / "ref")
+    assert parse(proc.stdout) == ref
 
 
 def test_c_host_with_every_shared_python_3_9_to_3_13(fmus3, c_host, tmp_path):

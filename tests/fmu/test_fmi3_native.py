@@ -42,11 +42,13 @@ def table_names():
 
 @pytest.fixture(scope="module")
 def fmus3(built):
-    """fmus/fmi3/*.fmu as build_fmus.py built them (next to the FMI 2 ones)."""
+    """fmus/fmi3/*.fmu as build_fmus.py built them (next to the FMI 2 ones): the FMUs of
+    the table that are built (the four of NAMES at least)."""
     from deasense.fmu.native.compile import has_native_binary
     paths = {n: FMI3_DIR / f"{n}.fmu" for n in table_names()}
-    if not all(p.exists() for p in paths.values()):
+    if not all(paths[n].exists() for n in NAMES):
         pytest.skip("fmus/fmi3 is not built (build_fmus.py)")
+    paths = {n: p for n, p in paths.items() if p.exists()}
     if not all(has_native_binary(p) for p in paths.values()):
         pytest.skip("the FMI 3 FMUs carry pythonfmu3's binary (no C compiler when they were built)")
     return paths
@@ -337,6 +339,8 @@ def test_fmu_state_round_trip_and_foreign_or_corrupt_states_are_errors(fmus3, fo
 def test_every_fmu_of_the_table_saves_and_restores_its_state_exactly(fmus3, folder, name):
     """No per-FMU knowledge: default parameters and inputs, a state saved after 5 steps,
     serialized, restored into a fresh instance (FMI state included): identical outputs."""
+    if name not in fmus3:
+        pytest.skip(f"fmus/fmi3/{name}.fmu is not built")
     a = Host3(fmus3[name], folder / "a")
     b = Host3(fmus3[name], folder / "b")
     try:
