@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import struct
 import subprocess
 import zipfile
 from pathlib import Path
 
+import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -35,6 +37,58 @@ OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 LAST_SUCCESSFUL_TIME, TERMINATED = 2, 3
 
 
+def table_names() -> list[str]:
+    """The names of the FMUs of the table (deasense.fmu.table), for parametrizing."""
+    from deasense.fmu.table import FMUS
+    return [s.name for s in FMUS]
+
+
+@pytest.fixture(scope="module")
+def fmus(built):
+    """fmus/*.fmu (FMI 2), skipped where they carry pythonfmu's binary.  A fixture: a test
+    module imports it to use it (as fmus3 and fmi)."""
+    from deasense.fmu.native.compile import has_native_binary
+    if not all(has_native_binary(p) for p in built["fmus"].values()):
+        pytest.skip("the FMUs carry pythonfmu's binary (no C compiler when they were built)")
+    return built["fmus"]
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def fmi(request):
+    """(the FMUs, the fmpy host class) of FMI 2 (fmus/) or FMI 3 (fmus/fmi3/)."""
+    if request.param == 2:
+        return request.getfixturevalue("fmus"), Host
+    return request.getfixturevalue("fmus3"), Host3
+
+
+@pytest.fixture(scope="module")
+def fmus3(built):
+    """fmus/fmi3/*.fmu as build_fmus.py built them (next to the FMI 2 ones): the FMUs of
+    the table that are built (the four of the paper's system at least).  A fixture: a test
+    module imports it to use it."""
+    from deasense.fmu.native.compile import has_native_binary
+    from deasense.fmu.table import FMUS
+    paths = {s.name: ROOT / "fmus" / "fmi3" / f"{s.name}.fmu" for s in FMUS}
+    if not all(paths[n].exists() for n in ("DEAPlant", "Amplifier", "SelfSensingEstimator",
+                                           "PositionController")):
+        pytest.skip("fmus/fmi3 is not built (build_fmus.py)")
+    paths = {n: p for n, p in paths.items() if p.exists()}
+    if not all(has_native_binary(p) for p in paths.values()):
+        pytest.skip("the FMI 3 FMUs carry pythonfmu3's binary (no C compiler when they were built)")
+    return paths
+
+
+def serialized_state(guid: str, payload: bytes, last_time: float = 10 * 50e-6) -> bytes:
+    """A serialized FMU state as the binary writes it (header, FNV-1a 64 checksum), made
+    here independently: step mode, ``last_time``, ``payload`` as the model's bytes."""
+    h = 1469598103934665603
+    for byte in payload:
+        h = ((h ^ byte) * 1099511628211) % 2 ** 64
+    g = guid.encode()
+    return (b"DEASTAT2" + struct.pack("<II", 1, len(g)) + g + struct.pack("<IId", 2, 0, last_time)
+            + struct.pack("<QQ", len(payload), h) + payload)
+
+
 def extract(fmu: Path, dest: Path) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(fmu) as z:
@@ -42,95 +96,36 @@ def extract(fmu: Path, dest: Path) -> Path:
     return dest
 
 
-class Host:
-    """One FMU instance in fmpy's FMU2Slave; ``messages`` holds (status, category, text)
-    of every logger call.  ``call(fn, *args)`` returns the status instead of raising."""
+class _Host:
+    """One FMU instance in fmpy; ``messages`` holds (status, category, text) of every
+    logger call.  ``call(fn, *args)`` returns the status instead of raising; ``fn`` may be
+    the FMI 2 name of a call (``setReal``, ``getFMUstate``, ...): an FMI 3 host calls its
+    counterpart, so one test serves both versions."""
 
-    def __init__(self, fmu: Path, folder: Path, name="inst", logging_on=False):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    FMI = 2
+    REAL, INTEGER = "Real", "Integer"
+    RENAME: dict = {}
+
+    def __init__(self, fmu: Path, folder: Path, name: str):
         self.md = read_model_description(str(fmu))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.dir = extract(fmu, folder)
         self.messages = []
+        self.kwargs = dict(guid=self.md.guid, unzipDirectory=str(self.dir),
+                           modelIdentifier=self.md.coSimulation.modelIdentifier,
+                           instanceName=name)
 
-        def log(env, inst, status, category, message):
-            self.messages.append((status, (category or b"").decode(), message.decode()))
+    def _log(self, status, category, message):
+        self.messages.append((status, (category or b"").decode(), message.decode()))
 
-        self._cb = fmi2CallbackFunctions()
-        self._cb.logger = fmi2CallbackLoggerTYPE(log)
-        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(self.dir),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+    def fn(self, name):
+        """The fmpy method of this version for the FMI 2 call ``name``."""
+        return getattr(self.fmu, self.RENAME.get(name, name))
 
     def call(self, fn, *args):
         try:
-            getattr(self.fmu, fn)(*args)
-        except FMICallException as exc:
-            return exc.status
-        return OK
-
-    def init(self, **params):
-        self.fmu.setupExperiment(startTime=0.0)
-        for k, v in params.items():
-            self.set(k, v)
-        self.fmu.enterInitializationMode()
-        return self.call("exitInitializationMode")
-
-    def set(self, name, value):
-        if self.vars[name].type == "Integer":
-            self.fmu.setInteger([self.vr[name]], [int(value)])
-        else:
-            self.fmu.setReal([self.vr[name]], [float(value)])
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def outputs(self):
-        return self.get(*[v.name for v in self.md.modelVariables
-                          if v.causality == "output" and v.type == "Real"])
-
-    def errors_since(self, n):
-        return [m for s, _, m in self.messages[n:] if s >= ERROR]
-
-    def close(self):
-        try:
-            self.call("terminate")
-            self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.dir, ignore_errors=True)
-
-
-class Host3:
-    """One FMI 3 instance in fmpy's FMU3Slave (loggingOn=False unless asked);
-    ``messages`` holds (status, category, text) of every logger call; ``call(fn, *args)``
-    returns the status instead of raising."""
-
-    def __init__(self, fmu: Path, folder: Path, name="inst", logging_on=False):
-        from fmpy.fmi3 import FMU3Slave
-        self.md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.dir = extract(fmu, folder)
-        self.messages = []
-
-        def log(env, status, category, message):
-            self.messages.append((status, (category or b"").decode(), message.decode()))
-
-        self._log = log
-        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=str(self.dir),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(loggingOn=logging_on, logMessage=log)
-
-    def call(self, fn, *args):
-        try:
-            getattr(self.fmu, fn)(*args)
+            self.fn(fn)(*args)
         except FMICallException as exc:
             return exc.status
         return OK
@@ -138,21 +133,21 @@ class Host3:
     def init(self, start_time=0.0, **params):
         for k, v in params.items():
             self.set(k, v)
-        self.fmu.enterInitializationMode(startTime=start_time)
+        self.start(start_time)
         return self.call("exitInitializationMode")
 
     def set(self, name, value):
-        if self.vars[name].type == "Int32":
-            self.fmu.setInt32([self.vr[name]], [int(value)])
+        if self.vars[name].type == self.INTEGER:
+            self.fn("setInteger")([self.vr[name]], [int(value)])
         else:
-            self.fmu.setFloat64([self.vr[name]], [float(value)])
+            self.fn("setReal")([self.vr[name]], [float(value)])
 
     def get(self, *names):
-        return self.fmu.getFloat64([self.vr[n] for n in names])
+        return self.fn("getReal")([self.vr[n] for n in names])
 
     def outputs(self):
         return self.get(*[v.name for v in self.md.modelVariables
-                          if v.causality == "output" and v.type == "Float64"])
+                          if v.causality == "output" and v.type == self.REAL])
 
     def errors_since(self, n):
         return [m for s, _, m in self.messages[n:] if s >= ERROR]
@@ -163,6 +158,51 @@ class Host3:
             self.fmu.freeInstance()
         finally:
             shutil.rmtree(self.dir, ignore_errors=True)
+
+
+class Host(_Host):
+    """One FMI 2 instance in fmpy's FMU2Slave (loggingOn=False unless asked)."""
+
+    def __init__(self, fmu: Path, folder: Path, name="inst", logging_on=False):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        super().__init__(fmu, folder, name)
+        self._cb = fmi2CallbackFunctions()
+        self._cb.logger = fmi2CallbackLoggerTYPE(
+            lambda env, inst, status, category, message: self._log(status, category, message))
+        self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(**self.kwargs)
+        self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
+
+    def start(self, start_time=0.0):
+        """Setup experiment and enter initialization mode."""
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+
+
+class Host3(_Host):
+    """One FMI 3 instance in fmpy's FMU3Slave (loggingOn=False unless asked)."""
+
+    FMI = 3
+    REAL, INTEGER = "Float64", "Int32"
+    RENAME = {"setReal": "setFloat64", "getReal": "getFloat64", "setInteger": "setInt32",
+              "getInteger": "getInt32", "getFMUstate": "getFMUState",
+              "setFMUstate": "setFMUState", "freeFMUstate": "freeFMUState",
+              "serializeFMUstate": "serializeFMUState",
+              "deSerializeFMUstate": "deserializeFMUState"}
+
+    def __init__(self, fmu: Path, folder: Path, name="inst", logging_on=False):
+        from fmpy.fmi3 import FMU3Slave
+        super().__init__(fmu, folder, name)
+        self._logger = lambda env, status, category, message: self._log(status, category, message)
+        self.fmu = FMU3Slave(**self.kwargs)
+        self.fmu.instantiate(loggingOn=logging_on, logMessage=self._logger)
+
+    def start(self, start_time=0.0):
+        """Enter initialization mode (with the experiment's start time)."""
+        self.fmu.enterInitializationMode(startTime=start_time)
 
 
 def compile_c_host(out_dir: Path) -> Path | None:

@@ -1,23 +1,26 @@
-"""The FMUs' own FMI 2 binary (src/deasense/fmu/native/, FMI 2 front end) through fmpy's
-FMU2Slave with loggingOn=False: each status rule (status, message received,
+"""The FMUs' own binary (src/deasense/fmu/native/) through fmpy's FMU2Slave and FMU3Slave
+with loggingOn=False: each status rule for both FMI versions (status, message received,
 instance usable and unchanged afterwards), FMU states, resource URIs, instantiation
-failures, and the fallback to pythonfmu's binary without a compiler.
+failures, and the fallback to pythonfmu's / pythonfmu3's binary without a compiler.
+What only FMI 3 has (its resource paths, the start time of fmi3EnterInitializationMode,
+fmi3DoStep's outputs) is in test_fmi3_native.py.
 
-Every instance is extracted into a folder whose name needs percent-encoding."""
+Every instance is extracted into a folder whose name needs percent-encoding in a URI (and
+holds a literal '%20', which an FMI 3 path must keep)."""
 from __future__ import annotations
 
 import json
 import math
 import os
-import struct
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from native_host import (AWKWARD, ERROR, LAST_SUCCESSFUL_TIME, OK, TERMINATED, WARNING, Host,
-                         dll_instantiate, extract)
+from native_host import (AWKWARD, ERROR, FATAL, LAST_SUCCESSFUL_TIME, OK, TERMINATED, WARNING,
+                         Host, Host3, dll_instantiate, extract, fmi, fmus, fmus3,
+                         serialized_state)
 
 H = 50e-6
 NAMES = ("DEAPlant", "Amplifier", "SelfSensingEstimator", "PositionController")
@@ -30,27 +33,21 @@ INPUTS = {
                                        "i": 3e-5 * math.cos(2e3 * math.pi * k * H)},
     "PositionController": lambda k: {"d_meas": 2.5e-3 + 1e-4 * math.sin(2e3 * math.pi * k * H)},
 }
-
-
-@pytest.fixture(scope="module")
-def fmus(built):
-    from deasense.fmu.native.compile import has_native_binary
-    if not all(has_native_binary(p) for p in built["fmus"].values()):
-        pytest.skip("the FMUs carry pythonfmu's binary (no C compiler when they were built)")
-    return built["fmus"]
+__all__ = ["fmi", "fmus", "fmus3"]  # fixtures, used by the tests below
 
 
 @pytest.fixture
 def folder(tmp_path):
-    f = tmp_path / AWKWARD
-    f.mkdir()
+    f = tmp_path / AWKWARD / "a%20b"
+    f.mkdir(parents=True)
     return f
 
 
-def pair(fmus, name, folder, **params):
+def pair(fmi, name, folder, **params):
     """An instance under test and a reference instance fed the same good calls."""
-    a = Host(fmus[name], folder / "a", "under_test")
-    b = Host(fmus[name], folder / "b", "reference")
+    fmus, host = fmi
+    a = host(fmus[name], folder / "a", "under_test")
+    b = host(fmus[name], folder / "b", "reference")
     assert a.init(**params) == OK and b.init(**params) == OK
     return a, b
 
@@ -73,17 +70,20 @@ def test_fmus_carry_the_native_binary(fmus):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_refused_step_is_error_and_a_corrected_retry_continues(fmus, folder, name):
-    a, b = pair(fmus, name, folder)
+def test_refused_step_is_error_and_a_corrected_retry_continues(fmi, folder, name):
+    a, b = pair(fmi, name, folder)
     try:
         for k in range(10):
             assert step((a, b), name, k) == [OK, OK]
         first = next(iter(INPUTS[name](0)))
         n = len(a.messages)
-        assert step((a,), name, 10, **{first: float("nan")}) == [ERROR]
+        assert step((a,), name, 10, **{first: float("nan")}) == [ERROR]   # not Discard
         assert any(first in m and "not finite" in m for m in a.errors_since(n)), a.messages
-        assert a.fmu.getBooleanStatus(TERMINATED) is False
-        assert a.fmu.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(10 * H)
+        if a.FMI == 2:
+            assert a.fmu.getBooleanStatus(TERMINATED) is False
+            assert a.fmu.getRealStatus(LAST_SUCCESSFUL_TIME) == pytest.approx(10 * H)
+        else:
+            assert a.get("time") == [10 * H]
         assert a.outputs() == b.outputs()          # refused before any change
         for k in range(10, 30):
             assert step((a, b), name, k) == [OK, OK]
@@ -93,8 +93,8 @@ def test_refused_step_is_error_and_a_corrected_retry_continues(fmus, folder, nam
         b.close()
 
 
-def test_unknown_value_reference_and_wrong_type_are_errors(fmus, folder):
-    a, b = pair(fmus, "DEAPlant", folder)
+def test_unknown_value_reference_and_wrong_type_are_errors(fmi, folder):
+    a, b = pair(fmi, "DEAPlant", folder)
     try:
         step((a, b), "DEAPlant", 0)
         n = len(a.messages)
@@ -104,11 +104,16 @@ def test_unknown_value_reference_and_wrong_type_are_errors(fmus, folder):
         assert a.call("getReal", [a.vr["drive"]]) == ERROR          # drive is an Integer
         assert a.call("getBoolean", [a.vr["d"]]) == ERROR
         assert a.call("setString", [a.vr["v"]], ["x"]) == ERROR
+        if a.FMI == 3:
+            assert a.call("getFloat32", [a.vr["v"]]) == ERROR
+            assert a.call("setFloat64", [a.vr["time"]], [1.0]) == ERROR  # the independent one
         errs = a.errors_since(n)
-        assert len(errs) == 6, a.messages
+        assert len(errs) == (6 if a.FMI == 2 else 8), a.messages
         assert "unknown value reference 1000000" in errs[0] and "under_test" in errs[0]
-        assert "v" in errs[2] and "Real, not Integer" in errs[2]
-        assert "drive" in errs[3] and "Integer, not Real" in errs[3]
+        assert "v" in errs[2] and f"{a.REAL}, not {a.INTEGER}" in errs[2]
+        assert "drive" in errs[3] and f"{a.INTEGER}, not {a.REAL}" in errs[3]
+        if a.FMI == 3:
+            assert "Float64, not Float32" in errs[6] and "cannot set independent time" in errs[7]
         for k in range(1, 20):
             assert step((a, b), "DEAPlant", k) == [OK, OK]
         assert a.outputs() == b.outputs()
@@ -119,13 +124,13 @@ def test_unknown_value_reference_and_wrong_type_are_errors(fmus, folder):
 
 @pytest.mark.parametrize("name,output", [("DEAPlant", "v_dea"), ("Amplifier", "v_out"),
                                          ("SelfSensingEstimator", "C_hat")])
-def test_setting_an_output_is_an_error_in_every_mode(fmus, folder, name, output):
-    h = Host(fmus[name], folder / "x")
+def test_setting_an_output_is_an_error_in_every_mode(fmi, folder, name, output):
+    fmus, host = fmi
+    h = host(fmus[name], folder / "x")
     try:
         for phase in ("instantiated", "initialization", "step"):
             if phase == "initialization":
-                h.fmu.setupExperiment(startTime=0.0)
-                h.fmu.enterInitializationMode()
+                h.start()
             if phase == "step":
                 assert h.call("exitInitializationMode") == OK
             before = h.get(output)
@@ -138,12 +143,12 @@ def test_setting_an_output_is_an_error_in_every_mode(fmus, folder, name, output)
         h.close()
 
 
-def test_fixed_parameter_can_be_set_only_before_initialization_ends(fmus, folder):
-    h = Host(fmus["Amplifier"], folder / "x")
+def test_fixed_parameter_can_be_set_only_before_initialization_ends(fmi, folder):
+    fmus, host = fmi
+    h = host(fmus["Amplifier"], folder / "x")
     try:
         assert h.call("setReal", [h.vr["sense_amplitude"]], [50.0]) == OK   # instantiated
-        h.fmu.setupExperiment(startTime=0.0)
-        h.fmu.enterInitializationMode()
+        h.start()
         assert h.call("setReal", [h.vr["sense_amplitude"]], [60.0]) == OK   # initialization
         assert h.call("exitInitializationMode") == OK
         n = len(h.messages)
@@ -151,23 +156,28 @@ def test_fixed_parameter_can_be_set_only_before_initialization_ends(fmus, folder
         assert h.call("setInteger", [h.vr["seed"]], [3]) == ERROR
         errs = h.errors_since(n)
         assert "sense_amplitude" in errs[0] and "fixed parameter" in errs[0], errs
+        assert f"fmi{h.FMI}Reset" in errs[0] and f"fmi{h.FMI}ExitInitializationMode" in errs[0]
         assert h.get("sense_amplitude") == [60.0]
         assert step((h,), "Amplifier", 0) == [OK]
+        assert h.call("reset") == OK                  # after a reset it can be set again
+        assert h.call("setReal", [h.vr["sense_amplitude"]], [70.0]) == OK
     finally:
         h.close()
 
 
 @pytest.mark.parametrize("name,param,bad,good", [("Amplifier", "v_max", -5.0, 2500.0),
-                                                 ("SelfSensingEstimator", "mu", 1.5, 0.7),
+                                                 ("SelfSensingEstimator", "mu", 0.0, 0.7),
                                                  ("DEAPlant", "drive", 7, 0),
                                                  ("PositionController", "Kp", -1.0, 120.0)])
-def test_invalid_parameter_makes_exit_initialization_an_error(fmus, folder, name, param, bad, good):
-    a = Host(fmus[name], folder / "a")
-    b = Host(fmus[name], folder / "b")
+def test_invalid_parameter_makes_exit_initialization_an_error(fmi, folder, name, param, bad, good):
+    a = fmi[1](fmi[0][name], folder / "a")
+    b = fmi[1](fmi[0][name], folder / "b")
     try:
         assert a.init(**{param: bad}) == ERROR
         assert any(param in m for m in a.errors_since(0)), a.messages
         assert step((a,), name, 0) == [ERROR]          # still in initialization mode
+        assert any(f"fmi{a.FMI}DoStep is not allowed in initialization mode" in m
+                   for m in a.errors_since(0)), a.messages
         a.set(param, good)                             # corrected: the retry counts
         assert a.call("exitInitializationMode") == OK
         assert b.init(**{param: good}) == OK
@@ -179,52 +189,44 @@ def test_invalid_parameter_makes_exit_initialization_an_error(fmus, folder, name
         b.close()
 
 
-def test_errors_and_warnings_reach_the_logger_with_logging_off_debug_messages_do_not(fmus, folder):
-    quiet = Host(fmus["Amplifier"], folder / "q", logging_on=False)
-    loud = Host(fmus["Amplifier"], folder / "l", logging_on=True)
+def test_errors_and_warnings_reach_the_logger_with_logging_off_debug_messages_do_not(fmi, folder):
+    fmus, host = fmi
+    quiet = host(fmus["Amplifier"], folder / "q", logging_on=False)
+    loud = host(fmus["Amplifier"], folder / "l", logging_on=True)
     try:
         for h in (quiet, loud):
             assert h.init(sense_freq=15e3) == OK       # above Nyquist: a warning at the 1st step
-            status = h.fmu.fmi2DoStep(h.fmu.component, 0.0, H, 1)
-            assert status == OK                         # a warning is logged, the step is OK
+            assert step((h,), "Amplifier", 0) == [OK]  # a warning is logged, the step is OK
             assert any(s == WARNING and "inst" in m and "Nyquist" in m
                        for s, _, m in h.messages), h.messages
         assert not [m for m in quiet.messages if m[0] == OK]
-        assert any("Python" in m for s, _, m in loud.messages if s == OK), loud.messages
+        assert any(f"deasense-fmi{loud.FMI}-python" in m and "Python" in m
+                   for s, _, m in loud.messages if s == OK), loud.messages
     finally:
         quiet.close()
         loud.close()
 
 
-def _header(guid: str, payload: bytes) -> bytes:
-    h = 1469598103934665603
-    for byte in payload:
-        h = ((h ^ byte) * 1099511628211) % 2 ** 64
-    g = guid.encode()
-    return (b"DEASTAT2" + struct.pack("<II", 1, len(g)) + g + struct.pack("<IId", 2, 0, 10 * H)
-            + struct.pack("<QQ", len(payload), h) + payload)
-
-
-def test_fmu_state_round_trip_and_foreign_or_corrupt_states_are_errors(fmus, folder):
-    a, b = pair(fmus, "DEAPlant", folder)
-    amp = Host(fmus["Amplifier"], folder / "amp")
+def test_fmu_state_round_trip_and_foreign_or_corrupt_states_are_errors(fmi, folder):
+    a, b = pair(fmi, "DEAPlant", folder)
+    amp = fmi[1](fmi[0]["Amplifier"], folder / "amp")
     try:
         assert amp.init() == OK
         for k in range(10):
             step((a, b), "DEAPlant", k)
-        state = a.fmu.getFMUstate()
-        blob = a.fmu.serializeFMUstate(state)
+        state = a.fn("getFMUstate")()
+        blob = a.fn("serializeFMUstate")(state)
         for k in range(10, 20):
             step((a,), "DEAPlant", k)
         after = a.outputs()
         # restore, repeat: identical; the same through serialize/deserialize
-        a.fmu.setFMUstate(state)
+        a.fn("setFMUstate")(state)
         assert a.outputs() == b.outputs()
         for k in range(10, 20):
             step((a,), "DEAPlant", k)
         assert a.outputs() == after
-        restored = a.fmu.deSerializeFMUstate(blob)
-        a.fmu.setFMUstate(restored)
+        restored = a.fn("deSerializeFMUstate")(blob)
+        a.fn("setFMUstate")(restored)
         assert a.outputs() == b.outputs()
 
         n = len(a.messages)
@@ -233,55 +235,57 @@ def test_fmu_state_round_trip_and_foreign_or_corrupt_states_are_errors(fmus, fol
         assert a.call("deSerializeFMUstate", bytes(corrupt)) == ERROR
         assert a.call("deSerializeFMUstate", blob[:40]) == ERROR
         payload = blob[blob.index(b"{"):]
-        assert a.call("deSerializeFMUstate", payload) == ERROR   # pythonfmu's bare JSON
-        amp_state = amp.fmu.getFMUstate()
+        assert a.call("deSerializeFMUstate", payload) == ERROR   # the exporter's bare JSON
+        amp_state = amp.fn("getFMUstate")()
         assert a.call("setFMUstate", amp_state) == ERROR         # another FMU's pointer
-        assert a.call("deSerializeFMUstate", amp.fmu.serializeFMUstate(amp_state)) == ERROR
+        assert a.call("deSerializeFMUstate", amp.fn("serializeFMUstate")(amp_state)) == ERROR
         # well-formed, right checksum, but the contents of another FMU: refused by the model
         doc = json.loads(payload)
         doc["fmu"] = "AmplifierCore 0.1.0"
-        forged = a.fmu.deSerializeFMUstate(_header(a.md.guid, json.dumps(doc).encode()))
+        forged = a.fn("deSerializeFMUstate")(serialized_state(a.md.guid, json.dumps(doc).encode()))
         assert a.call("setFMUstate", forged) == ERROR
         doc = json.loads(payload)
         del doc["core"]["v_C"]
-        broken = a.fmu.deSerializeFMUstate(_header(a.md.guid, json.dumps(doc).encode()))
+        broken = a.fn("deSerializeFMUstate")(serialized_state(a.md.guid, json.dumps(doc).encode()))
         assert a.call("setFMUstate", broken) == ERROR
         errs = a.errors_since(n)
         assert len(errs) == 7, a.messages
         assert "checksum" in errs[0] and "another FMU" in errs[4] and "belongs to" in errs[5]
-        a.fmu.freeFMUstate(forged)
+        assert not [s for s, _, _ in a.messages if s == FATAL]
+        a.fn("freeFMUstate")(forged)
         assert a.call("freeFMUstate", forged) == OK              # fmpy passes NULL back
         # the instance is unharmed: it continues exactly like the reference
         assert a.outputs() == b.outputs()
         for k in range(10, 30):
             assert step((a, b), "DEAPlant", k) == [OK, OK]
         assert a.outputs() == b.outputs()
-        a.fmu.freeFMUstate(state)
-        a.fmu.freeFMUstate(restored)
-        amp.fmu.freeFMUstate(amp_state)
+        for s in (state, restored, broken):
+            a.fn("freeFMUstate")(s)
+        amp.fn("freeFMUstate")(amp_state)
     finally:
         a.close()
         b.close()
         amp.close()
 
 
-def test_terminated_only_after_terminate_and_reset_starts_over(fmus, folder):
-    a, b = pair(fmus, "SelfSensingEstimator", folder)
+def test_terminated_only_after_terminate_and_reset_starts_over(fmi, folder):
+    a, b = pair(fmi, "SelfSensingEstimator", folder)
+    terminated = (lambda: a.fmu.getBooleanStatus(TERMINATED)) if a.FMI == 2 else None
     try:
         assert step((a,), "SelfSensingEstimator", 0, v=float("inf")) == [ERROR]
-        assert a.fmu.getBooleanStatus(TERMINATED) is False
+        assert not terminated or terminated() is False
         for k in range(10):
             step((a, b), "SelfSensingEstimator", k)
         assert a.call("terminate") == OK
-        assert a.fmu.getBooleanStatus(TERMINATED) is True
+        assert not terminated or terminated() is True
         n = len(a.messages)
         assert a.call("doStep", 10 * H, H) == ERROR
         assert a.call("setReal", [a.vr["v"]], [1.0]) == ERROR
         assert len(a.errors_since(n)) == 2
         assert a.get("C_hat") == b.get("C_hat")        # outputs can still be read
         assert a.call("reset") == OK
-        assert a.fmu.getBooleanStatus(TERMINATED) is False
-        fresh = Host(fmus["SelfSensingEstimator"], folder / "fresh")
+        assert not terminated or terminated() is False
+        fresh = fmi[1](fmi[0]["SelfSensingEstimator"], folder / "fresh")
         assert a.init() == OK and fresh.init() == OK
         for k in range(10):
             step((a, fresh), "SelfSensingEstimator", k)
@@ -292,19 +296,24 @@ def test_terminated_only_after_terminate_and_reset_starts_over(fmus, folder):
         b.close()
 
 
-def test_many_bad_calls_in_a_row_do_not_crash(fmus, folder):
-    a, b = pair(fmus, "Amplifier", folder)
+def test_many_bad_calls_in_a_row_are_errors_never_fatal(fmi, folder):
+    a, b = pair(fmi, "Amplifier", folder)
     try:
         out = a.vr["v_out"]
         statuses = []
-        for _ in range(300):
+        for _ in range(100 if a.FMI == 3 else 300):
             statuses += [a.call("getReal", [99999]), a.call("setReal", [out], [1.0]),
                          a.call("getInteger", [out]), a.call("setFMUstate", None),
                          a.call("deSerializeFMUstate", b"\0" * 64),
-                         a.call("enterInitializationMode"),
-                         a.call("doStep", 0.0, -H)]
+                         a.call("enterInitializationMode"), a.call("exitInitializationMode"),
+                         a.call("doStep", 0.0, -H), a.call("doStep", float("nan"), H)]
+            if a.FMI == 3:
+                statuses += [a.call("enterEventMode"), a.call("enterStepMode"),
+                             a.call("enterConfigurationMode"),
+                             a.call("getFloat64", [out, out], 3)]
         assert set(statuses) == {ERROR}
         assert len(a.errors_since(0)) == len(statuses)
+        assert not [s for s, _, _ in a.messages if s == FATAL]
         for k in range(20):
             assert step((a, b), "Amplifier", k) == [OK, OK]
         assert a.outputs() == b.outputs()
@@ -396,28 +405,31 @@ def test_bad_libpython_setting_fails_instantiation_with_a_message(fmus, folder, 
     assert "DEASENSE_LIBPYTHON=/nonexistent/libpython3.99.so.1.0 cannot be used" in proc.stderr
 
 
-def test_without_a_compiler_the_build_keeps_pythonfmus_binary_with_a_warning(tmp_path):
-    """The fallback: pythonfmu's binary, and the Python side still works with it."""
+@pytest.mark.parametrize("version", [2, 3])
+def test_without_a_compiler_the_build_keeps_the_exporters_binary_with_a_warning(tmp_path, version):
+    """The fallback: pythonfmu's / pythonfmu3's binary, and the Python side still works
+    with it (the adapter's refusals reach the log; a refused step is Discard there)."""
     env = dict(os.environ, CC="/nonexistent/cc")
-    code = ("import sys; sys.path.insert(0, 'src'); sys.path.insert(0, '.');\n"
-            "import build_fmus; from pathlib import Path\n"
-            f"build_fmus.build_fmu('SelfSensingEstimator', Path({str(tmp_path)!r}))\n")
+    code = ("import sys; sys.path.insert(0, 'src')\n"
+            "from deasense.fmu.build import build_fmu; from pathlib import Path\n"
+            f"build_fmu('SelfSensingEstimator', Path({str(tmp_path)!r}), fmi={version})\n")
     root = Path(__file__).resolve().parents[2]
     proc = subprocess.run([sys.executable, "-c", code], cwd=root, env=env,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert "WARNING" in proc.stderr and "pythonfmu 0.7.0's binary" in proc.stderr
+    exporter = "pythonfmu 0.7.0's binary" if version == 2 else "pythonfmu3's binary"
+    assert "WARNING" in proc.stderr and exporter in proc.stderr
     assert "/nonexistent/cc" in proc.stderr
     fmu = tmp_path / "SelfSensingEstimator.fmu"
     from deasense.fmu.native.compile import has_native_binary
     assert not has_native_binary(fmu)
-    h = Host(fmu, tmp_path / AWKWARD.replace("+", "").replace("(", "").replace(")", "")
-             .encode("ascii", "ignore").decode().replace(" ", "_"), logging_on=True)
+    # pythonfmu's binary crashes on a path that needs percent-encoding: a plain folder
+    h = (Host if version == 2 else Host3)(fmu, tmp_path / "plain_folder", logging_on=True)
     try:
         assert h.init() == OK
         for k in range(10):
             assert step((h,), "SelfSensingEstimator", k) == [OK]
-        assert step((h,), "SelfSensingEstimator", 10, v=float("nan")) == [2]  # fmi2Discard there
+        assert step((h,), "SelfSensingEstimator", 10, v=float("nan")) == [2]  # Discard there
         assert any("not finite" in m for _, _, m in h.messages)
     finally:
         h.close()

@@ -1,8 +1,9 @@
-"""The FMUs in hosts other than fmpy, with no LD_PRELOAD, from folders whose names need
-percent-encoding: fmusim (the Reference-FMUs C host, ../shared/tools/fmusim; skipped
-where absent), the project's minimal C host (tests/c_host, compiled here), every shared
-libpython 3.8-3.13 found under pyenv, and the three SSP hosts (runner, stock
-simulate_ssp, libcosim) with such a TMPDIR.  Results must equal fmpy's to the last digit."""
+"""The FMUs, FMI 2 and FMI 3, in hosts other than fmpy, with no LD_PRELOAD, from folders
+whose names need percent-encoding: fmusim (the Reference-FMUs C host,
+../shared/tools/fmusim; skipped where absent), the project's minimal C host (tests/c_host,
+compiled here, both versions), every shared libpython 3.8-3.13 found under pyenv,
+valgrind, and the three SSP hosts (runner, stock simulate_ssp, libcosim) with such a
+TMPDIR.  Results must equal fmpy's to the last digit."""
 from __future__ import annotations
 
 import csv
@@ -16,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from native_host import AWKWARD, FMUSIM, ROOT, Host, c_host_command, compile_c_host, extract
+from native_host import (AWKWARD, FMUSIM, ROOT, Host, c_host_command, compile_c_host, extract,
+                         fmi, fmus, fmus3, table_names)
 
+__all__ = ["fmi", "fmus", "fmus3"]  # fixtures
 H = 50e-6
 NAMES = ("DEAPlant", "Amplifier", "SelfSensingEstimator", "PositionController")
 PYENV = Path("/root/.pyenv/versions")
@@ -31,6 +34,8 @@ RUNS = {
     "PositionController": (["--start-value", "t_start", "0", "--start-value", "d_meas", "0.0031"],
                            {"start_values": {"t_start": 0.0, "d_meas": 0.0031}}),
 }
+needs_fmusim = pytest.mark.skipif(not FMUSIM.exists(),
+                                  reason="../shared/tools/fmusim is absent (a user's clone)")
 
 
 def clean_env(**extra):
@@ -39,12 +44,9 @@ def clean_env(**extra):
     return env
 
 
-@pytest.fixture(scope="module")
-def fmus(built):
-    from deasense.fmu.native.compile import has_native_binary
-    if not all(has_native_binary(p) for p in built["fmus"].values()):
-        pytest.skip("the FMUs carry pythonfmu's binary (no C compiler when they were built)")
-    return built["fmus"]
+def fmusim(work, fmu, *args, timeout=300):
+    return subprocess.run([str(FMUSIM), "--interface-type", "cs", *args, str(fmu)], cwd=work,
+                          env=clean_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -56,18 +58,20 @@ def c_host(tmp_path_factory):
 
 
 # ---- fmusim ------------------------------------------------------------------------
-@pytest.mark.skipif(not FMUSIM.exists(), reason="../shared/tools/fmusim is absent (a user's clone)")
-@pytest.mark.parametrize("name", NAMES)
-def test_fmusim_runs_every_fmu_like_fmpy_to_the_last_digit(fmus, tmp_path, name):
+@needs_fmusim
+@pytest.mark.parametrize("name", table_names())
+def test_fmusim_runs_every_fmu_like_fmpy_to_the_last_digit(fmi, tmp_path, name):
     from fmpy import read_csv, simulate_fmu
+    fmus = fmi[0]
+    if name not in fmus:
+        pytest.skip(f"{name}.fmu is not built")
     work = tmp_path / AWKWARD
     work.mkdir()
     fmu = work / f"{name}.fmu"
     fmu.write_bytes(Path(fmus[name]).read_bytes())
-    args, kwargs = RUNS[name]
-    proc = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "0.05",
-                           "--output-interval", "5e-5", *args, "--output-file", "out.csv", str(fmu)],
-                          cwd=work, env=clean_env(), capture_output=True, text=True, timeout=300)
+    args, kwargs = RUNS.get(name, ([], {}))   # an FMU new to this test: its defaults
+    proc = fmusim(work, fmu, "--stop-time", "0.05", "--output-interval", "5e-5", *args,
+                  "--output-file", "out.csv")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     if kwargs.get("input") == "csv":
         kwargs = {"input": read_csv(str(ROOT / "fmus" / "SelfSensingEstimator_input.csv"))}
@@ -82,18 +86,18 @@ def test_fmusim_runs_every_fmu_like_fmpy_to_the_last_digit(fmus, tmp_path, name)
         # fmusim prints %.16g: fmpy's doubles printed the same way must give the same numbers
         assert mine == [float(f"{x:.16g}") for x in ref[col]], col
         moving += np.ptp(mine) > 0
-    assert moving >= 2  # not a run of constants
+    if name in NAMES:
+        assert moving >= 2  # not a run of constants
 
 
-@pytest.mark.skipif(not FMUSIM.exists(), reason="../shared/tools/fmusim is absent (a user's clone)")
-def test_fmusim_reports_a_bad_parameter_and_a_bad_call_without_crashing(fmus, tmp_path):
+@needs_fmusim
+def test_fmusim_reports_a_bad_parameter_and_a_bad_call_without_crashing(fmi, tmp_path):
     work = tmp_path / AWKWARD
     work.mkdir()
     for extra, expected in ((["--start-value", "drive", "7"], "drive = 7"),
                             (["--start-value", "v_dea", "3"], "cannot set output v_dea")):
-        proc = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "0.001",
-                               *extra, "--output-file", "o.csv", str(fmus["DEAPlant"])],
-                              cwd=work, env=clean_env(), capture_output=True, text=True, timeout=120)
+        proc = fmusim(work, fmi[0]["DEAPlant"], "--stop-time", "0.001", *extra,
+                      "--output-file", "o.csv", timeout=120)
         out = proc.stdout + proc.stderr
         assert proc.returncode not in (0, -11, -6, 139, 134), out  # failed, did not crash
         assert expected in out, out
@@ -121,35 +125,30 @@ def test_c_host_without_any_libpython_gets_null_and_a_message_saying_what_to_do(
     assert "DEASENSE_LIBPYTHON" in proc.stderr and "apt install" in proc.stderr
 
 
-@pytest.mark.skipif(not FMUSIM.exists(), reason="../shared/tools/fmusim is absent (a user's clone)")
-def test_fmusim_runs_on_through_a_model_warning(fmus, tmp_path):
-    """The controller's command clips at v_max from t = 0.12 s: a logged fmi2Warning, not a
-    warning status of fmi2DoStep (at which fmusim would end the run)."""
+@needs_fmusim
+def test_fmusim_runs_on_through_a_model_warning(fmi, tmp_path):
+    """The controller's command clips at v_max from t = 0.12 s: a logged warning, not a
+    warning status of doStep (at which fmusim would end the run)."""
     work = tmp_path / AWKWARD
     work.mkdir()
-    proc = subprocess.run([str(FMUSIM), "--interface-type", "cs", "--stop-time", "0.2",
-                           "--output-interval", "5e-5", *RUNS["PositionController"][0],
-                           "--output-file", "o.csv", str(fmus["PositionController"])],
-                          cwd=work, env=clean_env(), capture_output=True, text=True, timeout=300)
+    proc = fmusim(work, fmi[0]["PositionController"], "--stop-time", "0.2", "--output-interval",
+                  "5e-5", *RUNS["PositionController"][0], "--output-file", "o.csv")
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
     assert "[Warning]" in out and "clipped" in out, out
     assert len((work / "o.csv").read_text().splitlines()) == 4002
 
 
-@pytest.mark.skipif(not FMUSIM.exists(), reason="../shared/tools/fmusim is absent (a user's clone)")
-def test_fmusim_continues_from_a_serialized_fmu_state(fmus, tmp_path):
-    """fmusim saves the final FMU state (fmi2SerializeFMUstate) and starts a second run from
-    it (fmi2DeSerializeFMUstate + fmi2SetFMUstate): the second half equals the full run."""
+@needs_fmusim
+def test_fmusim_continues_from_a_serialized_fmu_state(fmi, tmp_path):
+    """fmusim saves the final FMU state (serialize) and starts a second run from it
+    (deserialize + set FMU state): the second half equals the full run."""
     work = tmp_path / AWKWARD
     work.mkdir()
-    fmu = str(fmus["DEAPlant"])
-    base = [str(FMUSIM), "--interface-type", "cs", "--output-interval", "5e-5",
-            "--start-value", "v", "1500"]
+    base = ["--output-interval", "5e-5", "--start-value", "v", "1500"]
 
     def run(*args):
-        proc = subprocess.run(base + list(args) + [fmu], cwd=work, env=clean_env(),
-                              capture_output=True, text=True, timeout=300)
+        proc = fmusim(work, fmi[0]["DEAPlant"], *base, *args)
         assert proc.returncode == 0, proc.stdout + proc.stderr
 
     run("--stop-time", "0.02", "--output-file", "full.csv")
@@ -168,27 +167,31 @@ def test_fmusim_continues_from_a_serialized_fmu_state(fmus, tmp_path):
 
 
 # ---- the project's own C host ------------------------------------------------------
-def fmpy_reference(fmu, steps, reals, ints, outs, folder):
-    h = Host(fmu, folder)
+def fmpy_reference(fmu, steps, reals, ints, outs, folder, t0=0.0):
+    """What fmpy gives for the C host's run: "t out..." rows after each step."""
+    from native_host import Host3
+    from fmpy import read_model_description
+    host = Host3 if read_model_description(str(fmu)).fmiVersion.startswith("3") else Host
+    h = host(fmu, folder)
     try:
-        h.fmu.setupExperiment(startTime=0.0)
         if reals:
-            h.fmu.setReal([vr for vr, _ in reals], [v for _, v in reals])
+            h.fn("setReal")([vr for vr, _ in reals], [v for _, v in reals])
         if ints:
-            h.fmu.setInteger([vr for vr, _ in ints], [v for _, v in ints])
-        h.fmu.enterInitializationMode()
+            h.fn("setInteger")([vr for vr, _ in ints], [v for _, v in ints])
+        h.start(t0)
         h.fmu.exitInitializationMode()
-        lines, t = [], 0.0
+        lines, t = [], t0
         for _ in range(steps):
             h.fmu.doStep(t, H)
             t += H
-            lines.append(" ".join(repr(float(x)) for x in [t] + h.fmu.getReal(list(outs))))
+            lines.append([t] + list(h.fn("getReal")(list(outs))))
         return lines
     finally:
         h.close()
 
 
 def c_host_case(fmu):
+    """Start values and outputs of the C host's run of ``fmu`` (any FMU of the table)."""
     from fmpy import read_model_description
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -197,7 +200,8 @@ def c_host_case(fmu):
     reals = {"DEAPlant": lambda: [(vr["v"], 1500.0)],
              "Amplifier": lambda: [(vr["sense_amplitude"], 80.0)],
              "SelfSensingEstimator": lambda: [(vr["v"], 300.0), (vr["i"], 1e-5)],
-             "PositionController": lambda: [(vr["t_start"], 0.0), (vr["d_meas"], 3.1e-3)]}[name]()
+             "PositionController": lambda: [(vr["t_start"], 0.0), (vr["d_meas"], 3.1e-3)],
+             }.get(name, lambda: [])()
     ints = [(vr["waveform"], 3)] if name == "Amplifier" else []
     return reals, ints, outs
 
@@ -207,16 +211,46 @@ def parse(stdout):
     return [[float(x) for x in line.split()] for line in stdout.splitlines()]
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_c_host_runs_every_fmu_like_fmpy_across_threads_and_after_misuse(fmus, c_host, tmp_path, name):
+@pytest.mark.parametrize("name", table_names())
+def test_c_host_runs_every_fmu_like_fmpy_across_threads_misuse_and_state(fmi, c_host, tmp_path,
+                                                                       name):
+    """200 steps from t0 = 0.125 s alternating between two host threads, after 450 invalid
+    calls and a NaN refused after initialization; the state saved at step 100, serialized,
+    restored after step 200 and the second half repeated."""
+    fmus = fmi[0]
+    if name not in fmus:
+        pytest.skip(f"{name}.fmu is not built")
     d = extract(fmus[name], tmp_path / AWKWARD / name)
     reals, ints, outs = c_host_case(fmus[name])
-    cmd = c_host_command(c_host, d, 200, reals, ints, outs, ["--threads", "--misuse"])
+    cmd = c_host_command(c_host, d, 200, reals, ints, outs,
+                         ["--threads", "--misuse", "--state", "--start-time", "0.125"])
     proc = subprocess.run(cmd, capture_output=True, text=True, env=clean_env(), timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "fmi2DoStep is not allowed" in proc.stderr  # the misuse was reported
-    ref = fmpy_reference(fmus[name], 200, reals, ints, outs, tmp_path / "ref")
-    assert parse(proc.stdout) == parse("\n".join(ref))
+    assert f"fmi{fmi[1].FMI}DoStep is not allowed" in proc.stderr  # the misuse was reported
+    ref = fmpy_reference(fmus[name], 200, reals, ints, outs, tmp_path / "ref", t0=0.125)
+    assert parse(proc.stdout) == ref + ref[100:]
+
+
+@pytest.mark.parametrize("name,param,bad,good", [("Amplifier", "v_max", -5.0, 2500.0),
+                                                 ("SelfSensingEstimator", "mu", 0.0, 0.7),
+                                                 ("PositionController", "Kp", -1.0, 120.0)])
+def test_c_host_sees_an_invalid_parameter_refused_at_exit_and_a_corrected_retry(
+        fmi, c_host, tmp_path, name, param, bad, good):
+    """The exit of initialization mode with an invalid parameter is an error; the instance
+    stays in initialization mode, the corrected value is set and the exit retried: the run
+    then equals fmpy's with the good value from the start."""
+    fmu = fmi[0][name]
+    h = fmi[1](fmu, tmp_path / "md")
+    vr = h.vr
+    h.close()
+    d = extract(fmu, tmp_path / AWKWARD / name)
+    reals, ints, outs = c_host_case(fmu)
+    reals = reals + [(vr[param], good)]
+    cmd = c_host_command(c_host, d, 50, reals, ints, outs, ["--bad-real", f"{vr[param]}={bad!r}"])
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=clean_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert param in proc.stderr and "[3]" in proc.stderr, proc.stderr
+    assert parse(proc.stdout) == fmpy_reference(fmu, 50, reals, ints, outs, tmp_path / "ref")
 
 
 def shared_pythons():
@@ -228,19 +262,28 @@ def shared_pythons():
     return found
 
 
-def test_c_host_with_every_shared_python_3_8_to_3_13(fmus, c_host, tmp_path):
+def test_c_host_with_every_shared_python_3_8_to_3_13(fmi, c_host, tmp_path):
+    """Bit-identical with each; pythonfmu3's own code in an FMI 3 FMU needs 3.9
+    (list[float] annotations), so there 3.8 gets a message saying so instead."""
     libs = shared_pythons()
     if not libs:
         pytest.skip("no pyenv Pythons with a shared libpython on this machine")
     name = "SelfSensingEstimator"
-    d = extract(fmus[name], tmp_path / AWKWARD)
-    reals, ints, outs = c_host_case(fmus[name])
-    cmd = c_host_command(c_host, d, 100, reals, ints, outs)
-    ref = parse("\n".join(fmpy_reference(fmus[name], 100, reals, ints, outs, tmp_path / "ref")))
+    fmu = fmi[0][name]
+    d = extract(fmu, tmp_path / AWKWARD)
+    reals, ints, outs = c_host_case(fmu)
+    cmd = c_host_command(c_host, d, 100, reals, ints, outs, ["--logging-on"])
+    ref = fmpy_reference(fmu, 100, reals, ints, outs, tmp_path / "ref")
     for lib in libs:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
                               env=clean_env(DEASENSE_LIBPYTHON=str(lib)))
+        version = lib.name.split(".so")[0].replace("libpython", "")
+        if version == "3.8" and fmi[1].FMI == 3:
+            assert proc.returncode == 3, proc.stderr
+            assert "pythonfmu3 in this FMU needs Python >= 3.9, this is 3.8" in proc.stderr
+            continue
         assert proc.returncode == 0, (lib, proc.stderr[-2000:])
+        assert f"Python {version}" in proc.stderr, proc.stderr
         assert parse(proc.stdout) == ref, lib   # bit for bit (the cores avoid sum(), 3.12)
     old = sorted(PYENV.glob("3.7.*/lib/libpython3.7m.so.1.0"))
     if old:
@@ -282,13 +325,13 @@ def test_c_host_finds_python_without_help(fmus, c_host, tmp_path):
         assert "DEASENSE_LIBPYTHON" in proc.stderr and "install" in proc.stderr, proc.stderr
 
 
-def test_hundreds_of_short_processes_all_exit_cleanly(fmus, c_host, tmp_path):
+def test_hundreds_of_short_processes_all_exit_cleanly(fmi, c_host, tmp_path):
     """Load, instantiate, step, free, unload, exit: 200 processes (two at a time), the FMUs
     in turn, every other one stepping from two threads; every exit code must be 0."""
     cases = []
     for name in NAMES:
-        d = extract(fmus[name], tmp_path / AWKWARD / name)
-        reals, ints, outs = c_host_case(fmus[name])
+        d = extract(fmi[0][name], tmp_path / AWKWARD / name)
+        reals, ints, outs = c_host_case(fmi[0][name])
         cases.append(c_host_command(c_host, d, 10, reals, ints, outs[:2]))
     cmds = [cases[k % len(cases)] + (["--threads"] if k % 2 else []) for k in range(200)]
 
@@ -300,6 +343,30 @@ def test_hundreds_of_short_processes_all_exit_cleanly(fmus, c_host, tmp_path):
         results = list(pool.map(run, cmds))
     bad = [r for r in results if r[0] != 0 or r[1] != 10]
     assert not bad, bad[:3]
+
+
+@pytest.mark.skipif(not shutil.which("valgrind"), reason="valgrind is not installed")
+def test_c_host_is_valgrind_clean(fmi, c_host, tmp_path):
+    """memcheck finds no invalid read or write, no use of uninitialized memory and no
+    invalid free in a run with misuse, two threads and an FMU state round trip (Python's
+    own allocator is switched to malloc so memcheck sees every block; CPython's own
+    reports inside libpython are suppressed, tests/c_host/valgrind-python.supp; leaks are
+    not counted: Python is never finalized, by design)."""
+    fmu = fmi[0]["DEAPlant"]
+    d = extract(fmu, tmp_path / AWKWARD)
+    reals, ints, outs = c_host_case(fmu)
+    cmd = c_host_command(c_host, d, 20, reals, ints, outs[:2], ["--misuse", "--threads",
+                                                                "--state"])
+    log = tmp_path / "valgrind.log"
+    supp = ROOT / "tests" / "c_host" / "valgrind-python.supp"
+    proc = subprocess.run(["valgrind", "--error-exitcode=99", "--leak-check=no",
+                           f"--suppressions={supp}", f"--log-file={log}", *cmd],
+                          capture_output=True, text=True, timeout=900,
+                          env=clean_env(PYTHONMALLOC="malloc"))
+    report = log.read_text()
+    assert proc.returncode == 0, report[-4000:] + proc.stderr[-2000:]
+    assert "ERROR SUMMARY: 0 errors" in report, report[-4000:]
+    assert len(proc.stdout.splitlines()) == 30
 
 
 # ---- the SSP hosts with a TMPDIR that needs percent-encoding --------------------------

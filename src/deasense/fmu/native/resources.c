@@ -52,6 +52,18 @@ static void strip_trailing_slashes(char *s, size_t k) {
     s[k] = 0;
 }
 
+static char *copy_path(const char *path, const char **why) {
+    size_t n = strlen(path);
+    char *out = malloc(n + 1);
+    if (!out) {
+        *why = "out of memory";
+        return NULL;
+    }
+    memcpy(out, path, n + 1);
+    strip_trailing_slashes(out, n);
+    return out;
+}
+
 /* '?' and '#' are kept as part of the path: hosts that do not escape them mean a file
  * name, not a query. */
 char *uri_to_path(const char *uri, const char **why) {
@@ -59,6 +71,7 @@ char *uri_to_path(const char *uri, const char **why) {
         *why = "no fmuResourceLocation given";
         return NULL;
     }
+    if (uri[0] == '/') return copy_path(uri, why);  /* not a URI: a path, '%' and all */
     const char *p = uri_path_part(uri, why);
     if (!p) return NULL;
     size_t n = strlen(p);
@@ -103,15 +116,7 @@ char *native_path(const char *path, const char **why) {
         *why = "not an absolute path";
         return NULL;
     }
-    size_t n = strlen(path);
-    char *out = malloc(n + 1);
-    if (!out) {
-        *why = "out of memory";
-        return NULL;
-    }
-    memcpy(out, path, n + 1);
-    strip_trailing_slashes(out, n);
-    return out;
+    return copy_path(path, why);
 }
 
 int read_entry_module(const char *resources, const char *location, const char *location_name,

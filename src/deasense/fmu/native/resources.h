@@ -9,7 +9,8 @@
 
 /* FMI 2's fmuResourceLocation, an RFC 8089 file URI, as a local path (malloc'd), or NULL
  * with *why set.  Accepts file:///p, file:/p, file://localhost/p (scheme and host
- * case-insensitive) and, leniently, a bare absolute path; decodes every %XX. */
+ * case-insensitive), decoding every %XX, and, leniently, a bare absolute path, taken as
+ * it is. */
 char *uri_to_path(const char *uri, const char **why);
 /* FMI 3's resourcePath, a native absolute path taken as it is (a '%' is a '%'); a file
  * URI given instead by a host that mixes up the versions is decoded as in FMI 2. */
