@@ -53,7 +53,7 @@ _STATUS = {"info": Fmi3Status.ok, "warning": Fmi3Status.warning, "error": Fmi3St
 
 
 class CoreAdapter3(CoreBinding, Fmi3Slave):
-    """Base of the three FMI 3 FMUs; subclasses set CORE, DESCRIPTION and the stop time."""
+    """Base of the FMI 3 FMUs; subclasses set CORE, DESCRIPTION and the stop time."""
 
     STATUS = _STATUS
 
