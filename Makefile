@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 # The FMUs and SSPs are rebuilt only when something they are built from changed (about 6 s).
-SOURCES := build_fmus.py $(shell find src/deasense -type f \( -name '*.py' -o -name '*.c' -o -name '*.ssd' -o -name '*.ssv' \) 2>/dev/null)
+SOURCES := build_fmus.py $(shell find src/deasense -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' -o -name '*.ssd' -o -name '*.ssv' \) 2>/dev/null)
 
 fmus: fmus/.built
 

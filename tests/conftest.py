@@ -19,7 +19,7 @@ FMU_NAMES = tuple(spec.name for spec in FMUS)
 
 
 def _stale() -> bool:
-    sources = [p for p in (ROOT / "src" / "deasense").rglob("*") if p.suffix in (".py", ".c")]
+    sources = [p for p in (ROOT / "src" / "deasense").rglob("*") if p.suffix in (".py", ".c", ".h")]
     sources += list((ROOT / "src" / "deasense" / "data").rglob("*"))
     sources.append(ROOT / "build_fmus.py")
     newest = max(p.stat().st_mtime for p in sources if p.is_file())

@@ -22,13 +22,16 @@ def start(args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def signal_after(proc, sig, seconds, marker_path=None):
-    """Send ``sig`` once the process has run ``seconds`` (or its marker file exists)."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 60:
+def signal_after(proc, sig, seconds, marker):
+    """Send ``sig`` ``seconds`` after the glob ``marker`` (a file the command makes once it
+    runs: its signal handling is in place from then on) first matches."""
+    t0, seen = time.monotonic(), None
+    while time.monotonic() - t0 < 120:
         if proc.poll() is not None:
             break
-        if time.monotonic() - t0 >= seconds and (marker_path is None or marker_path.exists()):
+        if seen is None and marker():
+            seen = time.monotonic()
+        if seen is not None and time.monotonic() - seen >= seconds:
             proc.send_signal(sig)
             break
         time.sleep(0.05)
@@ -41,11 +44,12 @@ def signal_after(proc, sig, seconds, marker_path=None):
 def test_run_stops_with_one_line_and_writes_nothing(built, tmp_path, sig, code, name):
     proc = start(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--master", "cores", "--quiet",
                   "--out", str(tmp_path / "results")], tmp_path)
-    rc, out, err = signal_after(proc, sig, 4.0)
+    rc, out, err = signal_after(proc, sig, 1.0,
+                                lambda: list((tmp_path / "results").glob("runs/*/.lock")))
     assert rc == code, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith(f"deasense: interrupted ({name}) at t = ") and "of 20 s" in lines[0]
+    assert lines[0].startswith(f"deasense: interrupted ({name}) at t = ") and "of 10 s" in lines[0]
     assert lines[0].endswith("nothing written")
     assert not (tmp_path / "results").exists() or not any(
         p.is_file() for p in (tmp_path / "results").rglob("*")), list((tmp_path / "results").rglob("*"))
@@ -56,7 +60,7 @@ def test_an_interrupted_stream_reads_back_marked_incomplete(built, tmp_path):
     stream = tmp_path / "long.npz"
     proc = start(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--master", "cores", "--quiet",
                   "--stream", str(stream), "--output-interval", "0.001"], tmp_path)
-    rc, out, err = signal_after(proc, signal.SIGINT, 4.0)
+    rc, out, err = signal_after(proc, signal.SIGINT, 2.0, lambda: list(tmp_path.glob("long.npz*")))
     assert rc == 130 and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1 and "kept" in err, err
     r = Result.load(stream)

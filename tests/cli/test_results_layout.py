@@ -32,7 +32,8 @@ def test_a_run_writes_its_own_folder_and_leaves_the_main_job_alone(built, tmp_pa
     out = capsys.readouterr().out
     assert rc == 0
     folder = tmp_path / "runs" / "Sine0p5Hz+stop0.2"
-    assert sorted(p.name for p in folder.iterdir()) == ["Sine0p5Hz.npz", "Sine0p5Hz.png", "summary.txt"]
+    assert sorted(p.name for p in folder.iterdir() if p.name != ".lock") == [
+        "Sine0p5Hz.npz", "Sine0p5Hz.png", "summary.txt"]
     assert f"wrote {folder}/" in out
     assert _digest(table) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs", "table"]
@@ -50,7 +51,7 @@ def test_a_run_writes_its_own_folder_and_leaves_the_main_job_alone(built, tmp_pa
     main(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--stop-time", "0.2", "--out", str(tmp_path),
           "--quiet", "--no-plot"])
     assert "replaced the earlier run with the same settings" in capsys.readouterr().out
-    assert sorted(p.name for p in folder.iterdir()) == ["Sine0p5Hz.npz", "summary.txt"]
+    assert sorted(p.name for p in folder.iterdir() if p.name != ".lock") == ["Sine0p5Hz.npz", "summary.txt"]
     assert _digest(table) == before
 
 

@@ -28,4 +28,4 @@ def test_streaming_refuses_the_stock_master_and_other_suffixes(built, tmp_path, 
     assert "cannot stream" in capsys.readouterr().err
     assert main(["run", ssp, "--master", "cores", "--stop-time", "0.01", "--stream",
                  str(tmp_path / "s.txt"), "--quiet"]) != 0
-    assert ".npz or .csv" in capsys.readouterr().err
+    assert ".npz, .csv or .f64" in capsys.readouterr().err

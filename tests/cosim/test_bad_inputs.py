@@ -21,6 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from deasense.cosim.project import SOURCES
 from deasense.cosim import ssp as sspfile
 from deasense.cosim.recording import check_record, output_stride
 from deasense.cosim.results import Result, ResultFileError, ResultFileWarning
@@ -115,12 +116,12 @@ def test_an_ssv_number_is_named_by_file_parameter_and_value(tmp_path, sine, typ,
 
 
 def test_an_ssd_binding_and_experiment_are_named(tmp_path, built):
-    text = (built["ssp"] / "src" / "DEASelfSensing.ssd").read_bytes()
+    text = (SOURCES / "DEASelfSensing.ssd").read_bytes()
     bad = text.replace(b'stopTime="', b'stopTime="x', 1)
     with pytest.raises(ArchiveError, match=r"DefaultExperiment stopTime: 'x[\d.]+' is not a number"):
         sspfile.parse_ssd(bad, where="DEASelfSensing.ssd")
     # a bound value of the SSD itself (inline) and through a source .ssv
-    structure = sspfile.parse_ssd(text, lambda rel: (built["ssp"] / "src" / rel).read_bytes())
+    structure = sspfile.parse_ssd(text, lambda rel: (SOURCES / rel).read_bytes())
     comp, var = next((c, v) for c, comp in structure.components.items()
                      for v in comp.parameters)
     assert structure.components[comp].parameters[var] is not None
@@ -131,7 +132,7 @@ def test_an_ssd_binding_and_experiment_are_named(tmp_path, built):
 
 
 def test_connections_to_missing_components_or_connectors_are_refused(built):
-    text = (built["ssp"] / "src" / "DEASelfSensing.ssd").read_bytes()
+    text = (SOURCES / "DEASelfSensing.ssd").read_bytes()
     with pytest.raises(ArchiveError, match="no component 'amplifierX'"):
         sspfile.parse_ssd(text.replace(b'startElement="amplifier"', b'startElement="amplifierX"', 1))
     with pytest.raises(ArchiveError, match="has no connector 'v_outX'"):
@@ -301,4 +302,4 @@ def test_fuzz_npz_reader(tmp_path_factory, data):
 
 def test_a_bare_ssd_given_to_the_runner_is_refused_clearly(built, no_tempfiles):
     with pytest.raises(ValueError, match="not an .ssp archive"):
-        CoSimulation(built["ssp"] / "src" / "DEASelfSensing.ssd")
+        CoSimulation(SOURCES / "DEASelfSensing.ssd")

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from deasense.analysis.accuracy import SETTLE_TIME, error_figures
+from deasense.analysis.accuracy import SETTLE_TIME, error_figures, sweep_figures
 from deasense.analysis.sweep_plots import plot_sweep
 from deasense.cosim import sweep as sweepmod
 from deasense.cosim.parallel import imap
@@ -28,15 +28,9 @@ FIGS = ("mean", "rms", "peak", "stroke_mm")
 
 
 
-def table_iv(result):
-    """The Table IV figures as the sweep's metrics (what the command line passes)."""
-    e = error_figures(result)
-    return {"mean": e.mean, "rms": e.rms, "peak": abs(e.peak), "peak_signed": e.peak,
-            "stroke_mm": e.stroke * 1e3, "samples": e.samples}
-
-
 def run_sweep(*args, **kwargs):
-    kwargs.setdefault("metrics", table_iv)
+    """run_sweep with what the command line passes: the Table IV figures as the metrics."""
+    kwargs.setdefault("metrics", sweep_figures)
     kwargs.setdefault("settle_time", SETTLE_TIME)
     kwargs.setdefault("plot", plot_sweep)
     return sweepmod.run_sweep(*args, **kwargs)

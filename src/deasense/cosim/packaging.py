@@ -3,7 +3,7 @@
 For each experiment of :mod:`deasense.experiments` the base SSD gets the
 experiment's stop time and, per component, one inline ParameterBinding holding the
 base bindings overlaid with the calibration (validation runs) and the experiment's
-parameter set; the archive holds that SSD and the three FMUs under resources/.
+parameter set; the archive holds that SSD and the FMUs it uses under resources/.
 A flat ``ssp/<name>.ssv`` with ``component.variable`` names is written beside it for
 the stock call ``fmpy.ssp.simulation.simulate_ssp(..., parameter_set=read_ssv(...))``.
 """

@@ -15,7 +15,7 @@ host at fmi3FreeInstance).
 
 Outcomes are also *returned*: ``_exit_initialization`` and ``_restore`` return False
 on failure, like ``_step``.  The project's own FMI 2 binary
-(``deasense/fmu/native/fmi2_python.c``) turns that into fmi2Error and sets
+(``deasense/fmu/native``) turns that into fmi2Error / fmi3Error and sets
 ``_statuses_from_results`` on the instance; pythonfmu's binaries ignore those return
 values, so without that flag a refused FMU state also refuses every later step (the
 only way left to make the host notice).

@@ -3,7 +3,7 @@
 An FMU class is ``class X(CoreAdapter): CORE = XCore``.  Everything else, the
 variables, units, ranges, descriptions, model structure, parameter validation,
 error reporting and FMU state, comes from the core's declarations
-(:mod:`deasense.params`), so the adapter adds no behaviour of its own: the
+(:mod:`deasense.core.params`), so the adapter adds no behaviour of its own: the
 system stepped without FMI (:mod:`deasense.system`) gives identical numbers.
 
 No exception ever leaves this adapter: a refused step logs an error-category
@@ -37,7 +37,7 @@ _STATUS = {"info": Fmi2Status.ok, "warning": Fmi2Status.warning, "error": Fmi2St
 
 
 class CoreAdapter(CoreBinding, Fmi2Slave):
-    """Base of the three FMUs; subclasses set CORE, DESCRIPTION and the default experiment."""
+    """Base of the FMI 2 FMUs; subclasses set CORE, DESCRIPTION and the default experiment."""
 
     STATUS = _STATUS
     version = __version__
