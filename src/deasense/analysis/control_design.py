@@ -2,7 +2,7 @@
 the self-sensed stroke and the estimator's feedthrough of the command at f_e / 2.
 
 Small-signal loop at a stroke ``d`` (force domain, the controller's square law makes the
-actuator a unit gain from force command to electrostatic force at the operating point):
+actuator a unit gain from force command to electrostatic force at the operating point)::
 
     plant      G(s) = 1 / (m s^2 + c s + k(d) + k_ve(d) s tau_v / (1 + s tau_v))
                k(d): static stiffness of the relaxed membrane, springs and electrostatic
@@ -28,7 +28,7 @@ cycle picks whichever phase closes it), :func:`feedthrough_margin` the margin
 1 / (|C(f_e/2)| |dv/du| |d_hat/v|) the controller leaves it.  Below 1 the loop limit-cycles
 at 500 Hz (the former gains: 0.38 at 2.6 mm, 101 V on the command, the rate limit acting 96 %
 of the time); the shipped gains leave 1.38 at 2.6 mm, the worst stroke (1.84 at 3.8 mm,
-2.64 at 5.0 mm).
+2.64 at 5.0 mm).  The commands::
 
     python -m deasense.analysis.control_design       # margins of the shipped tuning
     python -m deasense.analysis.control_design --decompose [--former]

@@ -1,5 +1,7 @@
 """Command line: run an SSP, calibrate, print the paper's Table IV, list FMU variables, plot.
 
+Usage::
+
     deasense run ssp/Sweep0to2Hz.ssp [--stop-time T] [--set amplifier.seed=3] [--master runner|stock|cores]
                                       # results in results/runs/<run name>/
     deasense calibrate                # runs ssp/Calibration.ssp, writes ssp/src/calibration.ssv

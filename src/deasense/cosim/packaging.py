@@ -1,6 +1,6 @@
 """Pack the .ssp archives from the readable sources under ssp/src (used by build_fmus.py).
 
-For each experiment of :mod:`deasense.experiments` the base SSD gets the
+For each experiment of :mod:`deasense.cosim.experiments` the base SSD gets the
 experiment's stop time and, per component, one inline ParameterBinding holding the
 base bindings overlaid with the calibration (validation runs) and the experiment's
 parameter set; the archive holds that SSD and the three FMUs under resources/.

@@ -1,6 +1,6 @@
 """What every master shares: parameters, experiment, recorded outputs, output interval, metadata.
 
-The four masters (:mod:`.runner` through fmpy, :mod:`.system` on the cores,
+The four masters (:mod:`~deasense.cosim.runner` through fmpy, :mod:`~deasense.cosim.system` on the cores,
 :mod:`.stock` through fmpy's ``simulate_ssp``, :mod:`.libcosim_host`) read these
 facts from here, so they agree on them by construction:
 

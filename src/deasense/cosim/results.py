@@ -3,7 +3,7 @@
 File layouts (both read back by :meth:`Result.load`, metadata included):
 
 * CSV: a header line ``time,<names>``, one line per row (``%.17g``: exact), and a last
-  line ``# meta: <JSON>`` with :attr:`Result.meta`;
+  line ``# meta: <JSON>`` with ``Result.meta``;
 * .npz (:meth:`Result.save_npz`): ``time``, ``signal:<name>`` arrays and ``meta`` (JSON);
 * streamed .npz (:class:`RowWriter`, written chunk by chunk during a run): ``names``
   (JSON list, ``time`` first), ``rows_000000``, ``rows_000001``, ... (2-D arrays, one

@@ -1,5 +1,7 @@
 """Parameter sweeps: a grid of runs of one .ssp on a Dask cluster, with Table IV figures.
 
+For example::
+
     from deasense.cosim.sweep import parse_grid, run_sweep
     sweep = run_sweep("ssp/Sine0p5Hz.ssp",
                       [parse_grid("estimator.mu=0.6,0.7,0.8"),
@@ -296,7 +298,7 @@ def _needs_run(record, retry_failed: bool) -> bool:
 @dataclass
 class SweepResult:
     """What :func:`run_sweep` did: ``rows`` in grid order (the grid's ``component.variable``
-    values, then :data:`COLUMNS_AFTER`), the files written, and how many points were run
+    values, then ``COLUMNS_AFTER``), the files written, and how many points were run
     now and reused from an earlier run of the same sweep."""
 
     out: Path

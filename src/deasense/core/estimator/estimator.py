@@ -6,14 +6,14 @@ Per sample (v_k, i_k):
    first-order high-pass on v and i that removes the slow currents the constant-C regression
    misreads);
 2. RLS (12) with forgetting factor mu (13) on the regression of the chosen
-   model (:mod:`deasense.models`), plain or bounded-covariance form
-   (:mod:`deasense.rls`);
+   model (:mod:`deasense.core.estimator.models`), plain or bounded-covariance form
+   (:mod:`deasense.core.estimator.rls`);
 3. extraction of C, R_s (, R_l) from theta (14) -> ``C_raw``;
 4. post filter of the capacitance: comb (29), notch (28) or (``post_filter`` = 3, issue 16)
    the comb followed by a constant-velocity Kalman filter with lead -> ``C_hat``;
    With ``charge_fusion`` = 1 (issue 16, :mod:`.charge`) that C_hat becomes the anchor of the
    charge path C = q / (v - Rs i), q the integrated current -> ``C_hat``;
-5. calibration map -> ``d_hat`` (:mod:`deasense.calibration`): the paper's cubic polynomial
+5. calibration map -> ``d_hat`` (:mod:`deasense.core.estimator.calibration`): the paper's cubic polynomial
    or (``calib_map`` = 1, issue 16) the physics map of the cone.
 
 Around them: the step must start where the last one ended (time discipline,
@@ -36,9 +36,9 @@ Performance.  The per-sample work is done by one closure per regression size
 with its whole state in closure cells: a cell access costs a fraction of an
 attribute lookup, there is no call into rls.py/filters.py and each kernel
 only contains the arithmetic of its model.  The arithmetic is the same as
-that of :class:`deasense.rls.RLS`, :class:`deasense.filters.LowPass`,
-:class:`~deasense.filters.Comb`, :class:`~deasense.filters.Notch` and
-:func:`deasense.models.extract`; ``tests/test_estimator.py`` checks the kernels
+that of the plain ``RLS``, the ``LowPass``,
+``Comb`` and ``Notch`` filter classes and
+``extract`` of the models; the estimator tests check the kernels
 against a composition of those classes.  One more saving is exact algebra:
 F is linear and time invariant, so F(v_k - v_{k-1}) = F(v)_k - F(v)_{k-1} and
 F(i_{k-1}) = F(i)_{k-1}; only v and i are filtered, whatever the model.

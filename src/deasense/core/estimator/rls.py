@@ -33,7 +33,7 @@ Two forms, selected by ``form``:
     definite matrix), so P stays finite for ever and the first excited sample
     gets a gain no larger than that of a fresh start with P = p_max I.  The
     bound also keeps phi' P phi far below 1 / eps (with the scaled regressors
-    of :mod:`deasense.models`, |phi|^2 <~ 1e5 and p_max ~ 1e4, so
+    of :mod:`deasense.core.estimator.models`, |phi|^2 <~ 1e5 and p_max ~ 1e4, so
     phi' P phi <~ 1e9 << 4.5e15), which is the condition under which the
     subtraction P - g g' / s keeps P positive definite in float64; the
     leading-minor test catches what round-off still breaks.  Symmetry holds by
@@ -55,7 +55,7 @@ also stops the RLS from updating at all during a gap, so neither form winds up
 there.)
 
 Units: theta, y and phi are whatever the caller's regression uses; the
-estimator uses the scaled regressions of :mod:`deasense.models` (volts and
+estimator uses the scaled regressions of :mod:`deasense.core.estimator.models` (volts and
 O(1) parameters), for which p0 = 1e4 is "large" (no prior) and p_max = p0.
 """
 from __future__ import annotations

@@ -13,7 +13,7 @@ Mechanics (lumped, along the out-of-plane stroke d of the inner frame):
     de_v/dt = (d^2/w^2 - e_v) / tau_v            (viscoelastic internal strain of the film),
     de_r/dt = (d^2/w^2 - e_r) / tau_e            (relaxing strain state of the electrodes' Rs),
 
-see :mod:`deasense.membrane`, :mod:`deasense.springs`, :mod:`deasense.electrodes`.
+see :mod:`deasense.core.plant.membrane`, :mod:`deasense.core.plant.springs`, :mod:`deasense.core.plant.electrodes`.
 
 Timing (docs/ARCHITECTURE.md): ``step(t, h, v, d_in, dv)`` receives the values the master
 delivered at t.  The terminal voltage goes from the value received at the previous
@@ -326,7 +326,7 @@ def quasi_static_sweep(p: dict, voltages, d_start: float = 0.0) -> list:
 class DEAPlantCore(CoreBase):
     """Electro-mechanical model of the self-sensing DEA; see the module docstring.
 
-    INPUTS ``v`` [V], ``d_in`` [m]; OUTPUTS are attributes named as in :data:`OUTPUTS`.
+    INPUTS ``v`` [V], ``d_in`` [m]; OUTPUTS are attributes named as in ``OUTPUTS``.
     """
 
     PARAMETERS = PARAMETERS

@@ -1,10 +1,10 @@
 """The generic pythonfmu3 adapter: one core, declared once, exposed through FMI 3.0 CS.
 
-The FMI 3.0 twin of :mod:`deasense.fmi.base`.  An FMU class is
+The FMI 3.0 twin of :mod:`deasense.fmu.fmi2.adapter`.  An FMU class is
 ``class X(CoreAdapter3): CORE = XCore``; the variables (Float64, Int32 for integer
 parameters), units, ranges, descriptions, model structure, parameter validation,
 error reporting and FMU state all come from the core's declarations
-(:mod:`deasense.params`), so the adapter adds no behaviour of its own.
+(:mod:`deasense.core.params`), so the adapter adds no behaviour of its own.
 
 Measured with pythonfmu3 0.3.4 (see tests/test_fmi3.py):
 
