@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= results
 
-.PHONY: setup fmus run test bench clean calibrate
+.PHONY: setup fmus run test bench clean calibrate docs
 
 setup: $(VENV)/.installed
 
@@ -34,6 +34,14 @@ calibrate: fmus
 
 test: fmus
 	$(PY) -m pytest -q
+
+# The Sphinx site into docs/_build/html; warnings (a broken cross-reference too) are errors.
+docs: fmus $(VENV)/.docs-installed
+	$(PY) -m sphinx -W --keep-going -n -q -b html docs docs/_build/html
+
+$(VENV)/.docs-installed: $(VENV)/.installed pyproject.toml
+	$(PY) -m pip install -q -e ".[test,docs]"
+	touch $@
 
 bench: setup
 	$(PY) benchmarks/run_all.py

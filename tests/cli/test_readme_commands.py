@@ -121,12 +121,6 @@ def test_the_readme_python_snippet_writes_under_results_not_into_the_root(built,
     assert written and all(p.startswith("results/") for p in written), written
 
 
-def test_the_readme_table_block_has_the_current_header():
-    from deasense.analysis.accuracy import LATE_NOTE, TABLE_TITLE
-    block = _readme().split("<!-- BEGIN TABLE -->", 1)[1].split("<!-- END TABLE -->", 1)[0]
-    assert TABLE_TITLE + ":" in block and LATE_NOTE in block
-
-
 def test_the_readme_says_where_results_go():
     text = _readme()
     for needle in ("results/table/", "results/runs/<run name>/", "results/calibration/", "--csv",

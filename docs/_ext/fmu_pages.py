@@ -1,0 +1,106 @@
+"""Sphinx extension: one page per FMU, generated from the cores' declarations.
+
+The model descriptions are generated from the same declarations (``deasense.fmu.table.FMUS``
+and each core's ``PARAMETERS``, ``INPUTS``, ``OUTPUTS``), so a page can never disagree with
+the FMU it documents; ``tests/test_docs.py`` compares the two.  The pages are written into
+``docs/fmus/generated/`` when the builder starts (the folder is not committed).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+GENERATED = Path(__file__).resolve().parents[1] / "fmus" / "generated"
+
+
+def _fmt(x) -> str:
+    """A number as the model description writes it (``repr`` of a float, ``str`` of an int)."""
+    if x is None:
+        return ""
+    if isinstance(x, bool):
+        return str(int(x))
+    return repr(x) if isinstance(x, float) else str(x)
+
+
+def _cell(text: str) -> str:
+    """Text safe inside one cell of a Markdown pipe table."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def variable_rows(spec):
+    """The FMU's variables as dicts: name, causality, type, unit, start, min, max, description.
+
+    Inputs first, then outputs, then parameters, each in declaration order (the order of the
+    model description's value references).  An integer parameter's description ends with the
+    meaning of each allowed value, as the model description's does.
+    """
+    core = spec.load_core()
+    rows = []
+    for s in getattr(core, "INPUTS", ()):
+        rows.append(dict(name=s.name, causality="input", type="Real", unit=s.unit,
+                         start=_fmt(float(s.start)), min="", max="", description=s.description))
+    for s in getattr(core, "OUTPUTS", ()):
+        rows.append(dict(name=s.name, causality="output", type="Real", unit=s.unit,
+                         start="", min="", max="", description=s.description))
+    for p in getattr(core, "PARAMETERS", ()):
+        desc = p.description
+        if p.choices:
+            desc += " (" + "; ".join(f"{k}: {v}" for k, v in p.choices.items()) + ")"
+        rows.append(dict(name=p.name, causality="parameter",
+                         type="Integer" if p.integer else "Real", unit=p.unit,
+                         start=_fmt(p.default), min=_fmt(p.minimum), max=_fmt(p.maximum),
+                         description=desc))
+    return rows
+
+
+def fmu_page(spec) -> str:
+    """The Markdown page of one FMU: what it is, where it sits, its variable table."""
+    rows = variable_rows(spec)
+    core = spec.load_core()
+    count = {c: sum(r["causality"] == c for r in rows) for c in ("input", "output", "parameter")}
+    lines = [
+        f"# {spec.name}", "",
+        spec.description, "",
+        f"- file: `fmus/{spec.name}.fmu` (FMI 2.0 co-simulation), `fmus/fmi3/{spec.name}.fmu` "
+        "(FMI 3.0)",
+        f"- component name in the project's SSP systems: `{spec.component}`",
+        f"- model: {{py:class}}`{core.__module__}.{core.__qualname__}`",
+        f"- {count['input']} inputs, {count['output']} outputs, {count['parameter']} parameters; "
+        "SI units; the ranges are inclusive and checked when the FMU leaves initialization "
+        "(an out-of-range value is `fmi2Error` naming the parameter)", "",
+        "Change a parameter of a system run with `--set "
+        f"{spec.component}.NAME=VALUE` (`deasense run`, `deasense sweep`) or "
+        f"`parameters={{\"{spec.component}.NAME\": value}}` (`run_ssp`).", "",
+        "## Variables", "",
+        "| name | causality | type | unit | start | min | max | description |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append("| " + " | ".join(
+            [f"`{r['name']}`"] + [_cell(r[k]) for k in
+                                  ("causality", "type", "unit", "start", "min", "max",
+                                   "description")]) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_pages(app=None) -> list[Path]:
+    """Write ``docs/fmus/generated/<name>.md`` for every FMU; an unchanged page is not touched
+    (so Sphinx does not rebuild it)."""
+    from deasense.fmu.table import FMUS
+    GENERATED.mkdir(parents=True, exist_ok=True)
+    written = []
+    for spec in FMUS:
+        path = GENERATED / f"{spec.name}.md"
+        text = fmu_page(spec)
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+        written.append(path)
+    for stale in set(GENERATED.glob("*.md")) - set(written):
+        stale.unlink()
+    return written
+
+
+def setup(app):
+    """Register the page generator at the start of every build."""
+    app.connect("builder-inited", write_pages)
+    return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1"}
