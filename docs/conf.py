@@ -93,11 +93,14 @@ sphinx_gallery_conf = {
 os.environ.setdefault("DEASENSE_ROOT", str(ROOT))
 # the sweep example's local Dask cluster logs every worker start at INFO
 logging.getLogger("distributed").setLevel(logging.WARNING)
+# ... and so do its worker processes, which read their logging level from the environment
+os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
 
 # ---- HTML --------------------------------------------------------------------------------
 html_theme = "furo"
 html_title = f"deasense {release}"
-html_static_path: list[str] = []
+html_static_path = ["_static"]
+html_css_files = ["deasense.css"]
 html_theme_options = {
     "source_repository": "",
     "navigation_with_keys": True,

@@ -15,7 +15,7 @@ import numpy as np
 
 from deasense.cosim.runner import run_ssp
 
-# fmus/ and ssp/ are where `make fmus` (checkout) or `deasense build` (pip install) wrote them
+# where `make fmus` (checkout) or `deasense build` (pip install) wrote fmus/ and ssp/
 root = Path(os.environ.get("DEASENSE_ROOT", "."))
 r = run_ssp(root / "ssp" / "Sine0p5Hz.ssp", stop_time=1.5, output_interval=2.5e-4)
 

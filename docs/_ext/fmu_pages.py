@@ -7,23 +7,30 @@ the FMU it documents; ``tests/test_docs.py`` compares the two.  The pages are wr
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 GENERATED = Path(__file__).resolve().parents[1] / "fmus" / "generated"
 
 
 def _fmt(x) -> str:
-    """A number as the model description writes it (``repr`` of a float, ``str`` of an int)."""
+    """A number as short as it stays exact to 12 digits (``1e+12``, ``0.00025``, ``5``)."""
     if x is None:
         return ""
     if isinstance(x, bool):
         return str(int(x))
-    return repr(x) if isinstance(x, float) else str(x)
+    if isinstance(x, int) and abs(x) < 10**6:
+        return str(x)
+    short = f"{float(x):g}"
+    return short if float(short) == x else f"{float(x):.12g}"
+
+
+_ROLE = re.compile(r":[\w:]+:`([^`]+)`")
 
 
 def _cell(text: str) -> str:
-    """Text safe inside one cell of a Markdown pipe table."""
-    return str(text).replace("|", "\\|").replace("\n", " ")
+    """Text safe inside one cell of a Markdown pipe table (an RST role becomes code)."""
+    return _ROLE.sub(r"`\1`", str(text)).replace("|", "\\|").replace("\n", " ")
 
 
 def variable_rows(spec):
@@ -52,11 +59,20 @@ def variable_rows(spec):
     return rows
 
 
+#: the page's tables: causality -> (heading, columns)
+TABLES = {
+    "input": ("Inputs", ("name", "unit", "start", "description")),
+    "output": ("Outputs", ("name", "unit", "description")),
+    "parameter": ("Parameters", ("name", "type", "unit", "start", "min", "max", "description")),
+}
+_HEAD = {"start": "default"}
+
+
 def fmu_page(spec) -> str:
-    """The Markdown page of one FMU: what it is, where it sits, its variable table."""
+    """The Markdown page of one FMU: what it is, where it sits, a table per causality."""
     rows = variable_rows(spec)
     core = spec.load_core()
-    count = {c: sum(r["causality"] == c for r in rows) for c in ("input", "output", "parameter")}
+    count = {c: sum(r["causality"] == c for r in rows) for c in TABLES}
     lines = [
         f"# {spec.name}", "",
         spec.description, "",
@@ -69,17 +85,21 @@ def fmu_page(spec) -> str:
         "(an out-of-range value is `fmi2Error` naming the parameter)", "",
         "Change a parameter of a system run with `--set "
         f"{spec.component}.NAME=VALUE` (`deasense run`, `deasense sweep`) or "
-        f"`parameters={{\"{spec.component}.NAME\": value}}` (`run_ssp`).", "",
-        "## Variables", "",
-        "| name | causality | type | unit | start | min | max | description |",
-        "|---|---|---|---|---|---|---|---|",
+        f"`parameters={{\"{spec.component}.NAME\": value}}` (`run_ssp`). Every output is "
+        "valid after initialization and after each step, at the step's end time.", "",
     ]
-    for r in rows:
-        lines.append("| " + " | ".join(
-            [f"`{r['name']}`"] + [_cell(r[k]) for k in
-                                  ("causality", "type", "unit", "start", "min", "max",
-                                   "description")]) + " |")
-    lines.append("")
+    for causality, (heading, columns) in TABLES.items():
+        mine = [r for r in rows if r["causality"] == causality]
+        if not mine:
+            continue
+        lines += [f"## {heading}", "", "```{rst-class} fmu-variables", "```", "",
+                  "| " + " | ".join(_HEAD.get(c, c) if causality == "parameter" else c
+                                    for c in columns) + " |",
+                  "|" + "---|" * len(columns)]
+        for r in mine:
+            cells = [f"`{r['name']}`"] + [_cell(r[c]) for c in columns[1:]]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
     return "\n".join(lines)
 
 
