@@ -56,17 +56,21 @@ def test_each_fmu_page_lists_exactly_the_model_description_variables(built, spec
     assert md.description == spec.description
 
 
-def test_an_fmu_page_is_a_markdown_table_with_one_row_per_variable(tmp_path):
-    """The page's table has the header, one row per declared variable, no broken cells."""
+@pytest.mark.parametrize("spec", FMUS, ids=lambda s: s.name)
+def test_an_fmu_page_has_one_table_row_per_variable(spec):
+    """Each variable is one row of its causality's table, with as many cells as the header
+    (a bar inside a description does not split its cell)."""
     pages = _fmu_pages()
-    spec = FMUS[0]
     text = pages.fmu_page(spec)
-    rows = [ln for ln in text.splitlines() if ln.startswith("| `")]
-    assert len(rows) == len(pages.variable_rows(spec))
-    header = "| name | causality | type | unit | start | min | max | description |"
-    assert header in text
-    for ln in rows:  # 8 cells: escaped bars inside a description do not split it
-        assert len(re.split(r"(?<!\\)\|", ln.strip())[1:-1]) == 8, ln
+    cells = lambda ln: len(re.split(r"(?<!\\)\|", ln.strip())[1:-1])  # noqa: E731
+    rows, header = [], None
+    for ln in text.splitlines():
+        if ln.startswith("| name"):
+            header = cells(ln)
+        elif ln.startswith("| `"):
+            assert cells(ln) == header, ln
+            rows.append(ln.split("`")[1])
+    assert rows == [r["name"] for r in pages.variable_rows(spec)]
 
 
 def test_the_readme_is_a_front_door():

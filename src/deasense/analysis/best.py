@@ -41,6 +41,7 @@ from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
 
 #: The best configuration (the best configuration study has the comparison behind it): the paper's Table I
 #: regression form (mu 0.7, prefilter 250 us, comb M = 20), with
+#:
 #: * model 5, the RC regression prewarped at f_e (the exact discrete model of the sine-driven
 #:   RC: C and Rs unbiased at f_e, which the charge fusion needs);
 #: * a 100 Hz high-pass on v and i ahead of the prefilter (tau_hp = 1.59 ms): the regression
