@@ -128,3 +128,17 @@ def test_each_example_runs_as_a_script(built, tmp_path, example):
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip(), "an example prints what it computed"
+
+
+def test_citation_names_this_version_and_the_paper():
+    """CITATION.cff cites the version the package reports, and the paper the project
+    implements as its preferred citation (title and authors as in the paper's text)."""
+    import deasense
+    text = (ROOT / "CITATION.cff").read_text()
+    assert re.search(rf"^version: {re.escape(deasense.__version__)}$", text, re.M)
+    pref = text.split("preferred-citation:", 1)[1]
+    assert ("A Self-Sensing Approach for Dielectric Elastomer Actuators Based on Online "
+            "Estimation Algorithms") in pref
+    for name in ("Rizzello", "Naso", "York", "Seelecke"):
+        assert f"family-names: {name}" in pref, name
+    assert "license: MIT" in text and "MIT License" in (ROOT / "LICENSE").read_text()
