@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from ..files import atomic_path, atomic_write
 from . import project as projects
 from ..fmu.table import BY_NAME
 from . import ssp as sspfile
@@ -110,7 +111,7 @@ def write_flat_ssv(path: Path, name: str, flat: dict) -> None:
     """Write the flat parameter set of an experiment as an .ssv beside its .ssp."""
     specs = {k: spec for k, (v, spec) in flat.items()}
     values = {k: v for k, (v, spec) in flat.items()}
-    path.write_bytes(sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)))
+    atomic_write(path, sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)))
 
 
 def pack(name: str, project: projects.Project | None = None, archive_name: str | None = None) -> Path:
@@ -121,13 +122,14 @@ def pack(name: str, project: projects.Project | None = None, archive_name: str |
     Path(ssp_dir).mkdir(parents=True, exist_ok=True)
     ssd, flat = compose_ssd(name, project)
     target = Path(ssp_dir) / f"{archive_name or name}.ssp"
-    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", ssd)
-        for fmu in fmus_of(ssd):
-            z.write(Path(fmu_dir) / f"{fmu}.fmu", f"resources/{fmu}.fmu")
-    write_flat_ssv(Path(ssp_dir) / f"{archive_name or name}.ssv", name, flat)
     from fmpy.ssp.ssd import read_ssd
-    read_ssd(str(target), validate=True)  # SSP 1.0 schema
+    with atomic_path(target) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", ssd)
+            for fmu in fmus_of(ssd):
+                z.write(Path(fmu_dir) / f"{fmu}.fmu", f"resources/{fmu}.fmu")
+        read_ssd(str(tmp), validate=True)  # SSP 1.0 schema, before it replaces the old one
+    write_flat_ssv(Path(ssp_dir) / f"{archive_name or name}.ssv", name, flat)
     return target
 
 
@@ -146,6 +148,6 @@ def pack_all(project: projects.Project | None = None) -> list[Path]:
         # the best configuration (estimator.* only, with its own calibration) applies on top
         # of any validation .ssp; `deasense calibrate --config best` writes it
         target = Path(ssp_dir) / "Best.ssv"
-        target.write_bytes(best.read_bytes())
+        atomic_write(target, best.read_bytes())
         out.append(target)
     return out
