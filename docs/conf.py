@@ -68,7 +68,7 @@ nitpick_ignore_regex = [
                r"|scipy|libcosimpy|pathlib|typing|collections|concurrent|os|io|zipfile"
                r"|xml|argparse|dataclasses|enum|json)(\..*)?"),
     (r"py:.*", r"(str|int|float|bool|dict|list|tuple|set|bytes|object|callable|None"
-               r"|Path|Mapping|Sequence|Iterable|Iterator|Callable|Any|Figure|ndarray"
+               r"|Path|Mapping|Sequence|Iterable|Iterator|Callable|Any|Figure|ndarray|open|print"
                r"|optional|array_like|array-like|path-like|file-like)"),
 ]
 
@@ -134,6 +134,65 @@ def _escape_absolute_values(app, what, name, obj, options, lines):
         lines[k] = _ABS.sub(r"\\|\1\\|", line)
 
 
+# The modules an FMU carries (core/, fmu/) are fingerprinted byte for byte by the shipped
+# calibrations, so their docstrings are not edited for the site: references there that name
+# a module by its former place resolve through this table, and a relative one (``.calibration``)
+# against the docstring's own package first.
+MOVED = {
+    "deasense.params": "deasense.core.params",
+    "deasense.waveforms": "deasense.core.amplifier.waveforms",
+    "deasense.measurement": "deasense.core.amplifier.measurement",
+    "deasense.membrane": "deasense.core.plant.membrane",
+    "deasense.springs": "deasense.core.plant.springs",
+    "deasense.electrodes": "deasense.core.plant.electrodes",
+    "deasense.models": "deasense.core.estimator.models",
+    "deasense.rls": "deasense.core.estimator.rls",
+    "deasense.calibration": "deasense.core.estimator.calibration",
+    "deasense.fmi.base": "deasense.fmu.fmi2.adapter",
+    "deasense.fmi3.base": "deasense.fmu.fmi3.adapter",
+    "deasense.experiments": "deasense.cosim.experiments",
+}
+#: names those docstrings give in roles that are no documented object (an attribute or method
+#: of the instance, a waveform by its old name)
+nitpick_ignore = [
+    ("py:func", "constant"), ("py:attr", "excited"), ("py:attr", "e_drop"),
+    ("py:meth", "step"), ("py:data", "OUTPUTS"), ("py:meth", "CoreAdapter3.setup_experiment"),
+]
+_ROLE_REF = re.compile(r"(:(?:py:)?(?:mod|class|func|meth|data|attr|obj):`)(~?)(\.[\w.]+)`")
+_INDENTED_AFTER_COLON = re.compile(r"[^:]:$")
+
+
+def _relative_to_own_package(app, what, name, obj, options, lines):
+    """``:mod:`.calibration``` in a docstring of ``deasense.core.estimator.x`` means the
+    sibling module: make it absolute when that module exists (else leave it to Sphinx)."""
+    import importlib.util
+    module = name if what == "module" else getattr(obj, "__module__", None) or name
+    package = module.rsplit(".", 1)[0] if what != "module" or not hasattr(obj, "__path__") else module
+
+    def absolute(m):
+        target = package + m.group(3)
+        try:
+            found = importlib.util.find_spec(target) is not None
+        except (ImportError, ValueError):
+            found = False
+        return f"{m.group(1)}~{target}`" if found else m.group(0)
+
+    for k, line in enumerate(lines):
+        if ":`." in line:
+            lines[k] = _ROLE_REF.sub(absolute, line)
+
+
+def _literal_after_colon(app, what, name, obj, options, lines):
+    """A paragraph line ending in ``:`` followed by a more indented block (the formulas and
+    commands of these docstrings) introduces a literal block, as ``::`` would."""
+    for k in range(len(lines) - 2):
+        line, blank, nxt = lines[k], lines[k + 1], lines[k + 2]
+        if (_INDENTED_AFTER_COLON.search(line.rstrip()) and not blank.strip() and nxt.strip()
+                and len(nxt) - len(nxt.lstrip()) > len(line) - len(line.lstrip())
+                and not line.lstrip().startswith((":", "..", "-", "*"))):
+            lines[k] = line.rstrip() + ":"
+
+
 def _resolve_unqualified(app, env, node, contnode):
     """A Python reference by a short name (``Result``, ``NOISE_FREE``) that the current module
     does not hold resolves to the one documented object whose full name ends with it; none
@@ -143,6 +202,10 @@ def _resolve_unqualified(app, env, node, contnode):
     target = node.get("reftarget", "").lstrip(".~")
     if not target:
         return None
+    target = MOVED.get(target, target)
+    for old_name, new_name in MOVED.items():  # deasense.rls.RLS -> deasense.core.estimator.rls.RLS
+        if target.startswith(old_name + "."):
+            target = new_name + target[len(old_name):]
     domain = env.get_domain("py")
     hits = [name for name in domain.objects if name == target or name.endswith("." + target)]
     if len(hits) != 1:
@@ -153,5 +216,7 @@ def _resolve_unqualified(app, env, node, contnode):
 
 
 def setup(app):
+    app.connect("autodoc-process-docstring", _relative_to_own_package, priority=390)
+    app.connect("autodoc-process-docstring", _literal_after_colon, priority=395)
     app.connect("autodoc-process-docstring", _escape_absolute_values, priority=400)
     app.connect("missing-reference", _resolve_unqualified)

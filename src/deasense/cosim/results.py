@@ -309,7 +309,7 @@ class RawStream:
     """Rows appended to ``<path>`` (float64, C order) beside the sidecar ``<path>.json``.
 
     The sidecar is written whole before the first row (``complete: false``) and again by
-    :meth:`close`; between them every :meth:`write` goes straight to the operating system,
+    ``close``; between them every :meth:`write` goes straight to the operating system,
     so a kill of the process loses nothing already written.  The data file is locked
     (``flock``) while it is written: a second writer of the same path is refused.
     """
@@ -375,7 +375,7 @@ def raw_to_npz(raw: str, target: str, chunk_rows: int = 10000) -> None:
 
 class RowWriter:
     """Append rows to a .csv, a raw stream (.f64) or a streamed .npz during a run (see the
-    module docstring); :meth:`flush` hands what was written to the operating system."""
+    module docstring); ``flush`` hands what was written to the operating system."""
 
     def __init__(self, path, names, meta=None):
         from ..files import FolderInUse, file_mode, lock_file

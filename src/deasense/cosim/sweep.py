@@ -210,7 +210,7 @@ def core_fingerprint() -> str:
 
 def default_point_timeout(stop_time: float) -> float:
     """[s] of wall time a point may run by default: :data:`POINT_TIMEOUT_BASE` +
-    :data:`POINT_TIMEOUT_PER_SECOND` per simulated second (360 s for a 10 s run; the
+    ``POINT_TIMEOUT_PER_SECOND`` per simulated second (360 s for a 10 s run; the
     runner takes ~1.2 s per simulated second on a loaded 2-core machine, the cores
     master ~0.4 s)."""
     return POINT_TIMEOUT_BASE + POINT_TIMEOUT_PER_SECOND * float(stop_time)

@@ -1,7 +1,7 @@
 """What an FMU adapter does with its core, the same for FMI 2.0 and FMI 3.0.
 
-:class:`CoreBinding` is mixed into both pythonfmu adapters (:mod:`deasense.fmu.fmi2.adapter`,
-:mod:`deasense.fmu.fmi3.adapter`); it knows nothing of pythonfmu.  It keeps the parameters
+:class:`CoreBinding` is mixed into both pythonfmu adapters (:mod:`deasense.fmi.base`,
+:mod:`deasense.fmi3.base`); it knows nothing of pythonfmu.  It keeps the parameters
 and inputs as attributes (pythonfmu's registered variables read and write them),
 builds the core from the parameters when initialization ends, steps it, turns the
 core's errors into a logged refusal that leaves everything untouched, forwards the

@@ -8,7 +8,7 @@ sensing circuit (+-200 uA, 0.1 %) are sampled by the FPGA at 20 kHz.
 Signal path at ``step(t, h, v_ref, v_load, i_load)``, computing the outputs at ``t + h``:
 
 1. command ``v_cmd = v_act(t+h) + v_inj(t+h)``: both are pure functions of time
-   (:mod:`deasense.core.amplifier.waveforms`) evaluated at ``t + h`` as the master computes it, so
+   (:mod:`deasense.waveforms`) evaluated at ``t + h`` as the master computes it, so
    there is no phase drift however long the run; with ``waveform`` 0 the actuation
    is the input ``v_ref`` received at ``t`` (held, one step of latency like any
    Jacobi connection).
@@ -56,7 +56,7 @@ a sine sampled 20 times per period.)  The compensated command peak is
 ``sqrt(1 + (f / bandwidth)^2)`` times ``sense_amplitude`` (130 V at 1 kHz), which
 the default levels leave room for (300 V - 130 V > 0).
 
-Measurement (:mod:`deasense.core.amplifier.measurement`): ``v_meas(t+h)``, ``i_meas(t+h)`` are the
+Measurement (:mod:`deasense.measurement`): ``v_meas(t+h)``, ``i_meas(t+h)`` are the
 measurement of ``v_load(t)``, ``i_load(t)``, the plant's outputs at ``t``, so both
 channels are delayed alike by one step.  ``p_meas = v_meas * i_meas``.  Defaults:
 current +-200 uA with 0.2 uA RMS noise (the sensing circuit of Sec. IV: 0.1 % of

@@ -10,7 +10,7 @@ this module.
 
 Actuation waveforms (parameter ``waveform`` of the amplifier):
 
-* 1 constant;
+* 1 :func:`constant`;
 * 2 :func:`unipolar_sine`, the 0.5 Hz calibration run of Sec. IV.B, Fig. 11;
 * 3 :func:`increasing_square`, the filtered increasing-amplitude square wave of
   Fig. 12 (its low-pass filter is evaluated in closed form, see there);

@@ -246,7 +246,7 @@ class ExcitationMonitor:
         """Verdict on the period that ended at ``t``: returns the state to revert to, or None.
 
         ``energy``: its E; ``flat``: 1 if a clipped stretch was seen (at current ``i_flat``);
-        ``snapshot``: the kernel's state now.  Updates ``excited`` and ``e_drop``.
+        ``snapshot``: the kernel's state now.  Updates :attr:`excited` and :attr:`e_drop`.
         """
         good = energy > self.e_min and not flat and not self.partial
         self.partial = 0

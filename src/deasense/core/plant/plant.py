@@ -13,7 +13,7 @@ Mechanics (lumped, along the out-of-plane stroke d of the inner frame):
     de_v/dt = (d^2/w^2 - e_v) / tau_v            (viscoelastic internal strain of the film),
     de_r/dt = (d^2/w^2 - e_r) / tau_e            (relaxing strain state of the electrodes' Rs),
 
-see :mod:`deasense.core.plant.membrane`, :mod:`deasense.core.plant.springs`, :mod:`deasense.core.plant.electrodes`.
+see :mod:`deasense.membrane`, :mod:`deasense.springs`, :mod:`deasense.electrodes`.
 ``F_ext`` (input, default 0) is the mechanical port: the force a load exerts on the inner
 frame, positive out of plane (towards larger d).  Like ``v`` it is reached at t + h (the
 second half kick takes it, the first one the value of the previous step); it acts on the free
@@ -339,7 +339,7 @@ class DEAPlantCore(CoreBase):
     """Electro-mechanical model of the self-sensing DEA; see the module docstring.
 
     INPUTS ``v`` [V], ``d_in`` [m], ``dv`` [V/s], ``F_ext`` [N]; OUTPUTS are attributes named as
-    in ``OUTPUTS``.
+    in :data:`OUTPUTS`.
     """
 
     PARAMETERS = PARAMETERS

@@ -3,7 +3,7 @@
 An FMU class is ``class X(CoreAdapter): CORE = XCore``.  Everything else, the
 variables, units, ranges, descriptions, model structure, parameter validation,
 error reporting and FMU state, comes from the core's declarations
-(:mod:`deasense.core.params`), so the adapter adds no behaviour of its own: the
+(:mod:`deasense.params`), so the adapter adds no behaviour of its own: the
 system stepped without FMI (:mod:`deasense.system`) gives identical numbers.
 
 No exception ever leaves this adapter: a refused step logs an error-category
