@@ -16,6 +16,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
+from deasense.analysis.accuracy import SETTLE_TIME, sweep_figures
 from deasense.cosim.sweep import parse_grid, run_sweep
 
 # the dashboard moves to another port when 8787 is taken, and says so
@@ -27,8 +28,10 @@ root = Path(os.environ.get("DEASENSE_ROOT", "."))
 if __name__ == "__main__":
     out = Path(tempfile.mkdtemp(prefix="deasense-sweep-"))
     grid = [parse_grid("estimator.mu=0.6,0.7,0.8")]
+    # each point is scored by the Table IV figures after the 50 ms settling time
     s = run_sweep(root / "ssp" / "Sine0p5Hz.ssp", grid, out=out, stop_time=1.5,
-                  master="cores", workers=2, progress=False, plot=False)
+                  metrics=sweep_figures, settle_time=SETTLE_TIME,
+                  master="cores", workers=2, progress=False)
     for row in s.rows:
         print(f"mu = {row['estimator.mu']}: RMS {row['rms']:.2f} %, "
               f"peak {row['peak']:.2f} % of {row['stroke_mm']:.2f} mm ({row['status']})")
