@@ -1,5 +1,7 @@
 """Parameter sweeps: a grid of runs of one .ssp on a Dask cluster, each scored by a metrics function.
 
+For example::
+
     from deasense.cosim.sweep import parse_grid, run_sweep
     sweep = run_sweep("ssp/Sine0p5Hz.ssp",
                       [parse_grid("estimator.mu=0.6,0.7,0.8"),
@@ -208,7 +210,7 @@ def core_fingerprint() -> str:
 
 def default_point_timeout(stop_time: float) -> float:
     """[s] of wall time a point may run by default: :data:`POINT_TIMEOUT_BASE` +
-    :data:`POINT_TIMEOUT_PER_SECOND` per simulated second (360 s for a 10 s run; the
+    ``POINT_TIMEOUT_PER_SECOND`` per simulated second (360 s for a 10 s run; the
     runner takes ~1.2 s per simulated second on a loaded 2-core machine, the cores
     master ~0.4 s)."""
     return POINT_TIMEOUT_BASE + POINT_TIMEOUT_PER_SECOND * float(stop_time)
@@ -331,7 +333,7 @@ def _needs_run(record, retry_failed: bool) -> bool:
 @dataclass
 class SweepResult:
     """What :func:`run_sweep` did: ``rows`` in grid order (the grid's ``component.variable``
-    values, then :data:`COLUMNS_AFTER`), the files written, and how many points were run
+    values, then ``COLUMNS_AFTER``), the files written, and how many points were run
     now and reused from an earlier run of the same sweep."""
 
     out: Path
