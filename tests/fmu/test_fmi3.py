@@ -3,12 +3,11 @@ numbers, exact state.
 
 The FMI 3 FMUs are built once per session into a temporary folder with
 :func:`deasense.fmu.build.build_fmu` (``fmi=3``); the FMI 2 ones for the mixed-process test
-with ``build_fmus.build_fmu`` (what ``python build_fmus.py --fmus`` runs), also
+with ``deasense.fmu.build.build_fmu`` (what ``deasense build --fmus-only`` runs), also
 into a temporary folder, so that this module never writes into fmus/.
 """
 from __future__ import annotations
 
-import importlib
 import math
 import shutil
 import subprocess
@@ -96,13 +95,9 @@ def fmus3(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def fmus2(tmp_path_factory):
-    sys.path.insert(0, str(ROOT))
-    try:
-        build_fmus = importlib.import_module("build_fmus")
-    finally:
-        sys.path.remove(str(ROOT))
+    from deasense.fmu.build import build_fmu
     dest = tmp_path_factory.mktemp("fmi2")
-    return {n: build_fmus.build_fmu(n, dest) for n in NAMES}
+    return {n: build_fmu(n, dest) for n in NAMES}
 
 
 def _core(name, params):
