@@ -2,9 +2,9 @@
 the FMUs' native binary, no LD_PRELOAD) against the same FMU stepped by fmpy in this
 process.  Target: fmusim at most 1.5x fmpy.
 
-Run: ``python benchmarks/bench_fmusim.py [--fmi 2|3] [--quick] [--pythonfmu]`` (after
+Run: ``python benchmarks/bench_fmusim.py [--fmi 2|3] [--quick | --short] [--pythonfmu]`` (after
 build_fmus.py; needs shared/tools/fmusim/fmusim beside the checkout, skipped otherwise).
-``--quick``: fewer steps and repeats (a smoke run, the ratios are rough).
+``--quick`` (or ``--short``, ``DEASENSE_BENCH_SHORT=1``, as the suite runs it): fewer steps and repeats (a smoke run, the ratios are rough).
 
 * fmusim: CPU time (user + system, of the child process) of a run of N2 steps minus that
   of N1 steps, over N2 - N1: the process start, Python's initialization and the model
@@ -36,7 +36,7 @@ FMUSIM = next((p / "shared" / "tools" / "fmusim" / "fmusim" for p in ROOT.parent
                if (p / "shared" / "tools" / "fmusim" / "fmusim").exists()),
               ROOT.parent / "shared" / "tools" / "fmusim" / "fmusim")
 H = 50e-6
-QUICK = "--quick" in sys.argv
+QUICK = bool({"--quick", "--short"} & set(sys.argv)) or bool(os.environ.get("DEASENSE_BENCH_SHORT"))
 N1, N2 = (1000, 6000) if QUICK else (2000, 42000)
 REPEATS = 2 if QUICK else 5
 TARGET = 1.5

@@ -1,4 +1,4 @@
-"""The Cramer-Rao bound of C_hat and the error-budget pieces (issue 16), against independent
+"""The Cramer-Rao bound of C_hat and the error-budget pieces, against independent
 references: Monte Carlo of the efficient estimator, a numerically inverted Fisher matrix, the
 Table I estimator's own noise, and a short co-simulation."""
 from __future__ import annotations

@@ -80,7 +80,7 @@ def test_npz_by_default_csv_on_request_both_thinned_to_the_output_interval(built
 def test_saved_data_keep_results_under_60_mb_after_the_main_job(built, tmp_path):
     """The main job saves 70 s of simulated data (the calibration run and the four validation
     runs) plus about 10 figures: at the default output interval that must stay well under the
-    issue's 60 MB (it was 457 MB of CSV and NPZ at every step)."""
+    target of 60 MB (it was 457 MB of CSV and NPZ at every step)."""
     r = run_system(built["ssp"] / "Sweep0to10Hz.ssp", stop_time=2.0)
     files = save_result(r, tmp_path, "x", every=decimation(OUTPUT_INTERVAL, 5e-5))
     per_second = files[0].stat().st_size / 2.0

@@ -1,4 +1,4 @@
-"""`deasense table --config best` (issue 16): the second table and the ratios, from the runs'
+"""`deasense table --config best`: the second table and the ratios, from the runs'
 figures (the runs themselves are tests/cosim/test_best.py's)."""
 from deasense.analysis.accuracy import Errors, format_table
 from deasense.analysis.table import TableRun, best_tables

@@ -168,7 +168,7 @@ def test_accuracy_against_solve_ivp_sensing_bias():
     core, out, r, en = _ref_run(u)
     assert np.ptp(r[:, 1]) > 5e-6                                  # the membrane moves (9.0 um)
     rms = np.sqrt(np.mean((out["i"] - r[:, 0]) ** 2) / np.mean(r[:, 0] ** 2))
-    assert rms < 1e-6                                              # measured 2.5e-7 (issue: 1e-3)
+    assert rms < 1e-6                                              # measured 2.5e-7 (required: 1e-3)
     assert np.max(np.abs(out["d"] - r[:, 1])) < 5e-10              # measured 4.5e-11
     assert abs(out["energy_in"][-1] / en[0] - 1) < 2e-4            # measured 5.1e-5
     assert abs(out["energy_dissipated"][-1] / (en[1] + en[2]) - 1) < 5e-4   # measured 1.2e-4

@@ -1,4 +1,4 @@
-"""Closed-loop position control (issue 17): the PositionController on the self-sensed stroke
+"""Closed-loop position control: the PositionController on the self-sensed stroke
 (ssp/ClosedLoop.ssp) against the same loop on the true stroke (ssp/ClosedLoopSensor.ssp).
 
 Shortened runs on the in-process cores (bit-identical to the FMUs, checked below): the
@@ -103,7 +103,7 @@ def test_self_sensing_loop_tracks_across_the_bistable_band(built, reference, sto
 
 
 def test_issue_17_target_self_sensing_within_1p5x_of_the_sensor_loop(built):
-    """The issue's own criterion, as written: on the staircase across the bistable band the
+    """The closed loop's own criterion, as written: on the staircase across the bistable band the
     self-sensing loop's RMS is at most 1.5x the sensor loop's (measured 20.8 / 20.7 um, ratio
     1.00, 0.99-1.04 over noise seeds 1-4 and 104; the former gains: 64.4 / 28.7 um, ratio 2.2,
     their 500 Hz limit cycle through the estimator), and the sensor loop is no worse than with

@@ -1,4 +1,4 @@
-"""The sensing bench of Sec. IV.A (ssp/SensingBench.ssp) and the continuous drive (issue 12).
+"""The sensing bench of Sec. IV.A (ssp/SensingBench.ssp) and the continuous drive.
 
 All runs on the in-process cores (bit-identical to the FMUs), shortened; the full figures are
 in `deasense reproduce`'s report.

@@ -57,7 +57,7 @@ def test_stock_simulate_ssp_gives_the_runners_numbers(built):
 def test_self_sensed_stroke_tracks_the_plant(built):
     """Up to the first maximum of the 0.5 Hz sine and back, with the default noise
     (measured: RMS 0.45 %, peak 1.60 % of the 3.27 mm stroke; the membrane now snaps up within
-    the first rise, issue 12)."""
+    the first rise, with the continuous drive)."""
     result = run_ssp(built["ssp"] / "Sine0p5Hz.ssp", stop_time=1.5)
     e = error_figures(result)
     assert e.stroke > 2.5e-3
@@ -123,9 +123,9 @@ def test_shipped_calibration_is_current():
 
 # Table IV on the full runs, the shipped calibration, the in-process cores (bit-identical to the
 # FMUs, test_fmu_run_equals_the_same_system_without_fmi).  Measured (default noise | noise off),
-# continuous drive and silicone-strength membrane (issue 12): peaks 2.13 | 0.77, 2.33 | 0.98,
+# continuous drive and silicone-strength membrane: peaks 2.13 | 0.77, 2.33 | 0.98,
 # 2.51 | 1.37, 1.82 | 0.82 %; RMS 0.45 | 0.24, 0.48 | 0.31, 0.63 | 0.52, 0.41 | 0.21 %.  The
-# 0-10 Hz sweep now swings through the NBS up to 7 Hz (before issue 12 it stayed in the upper
+# 0-10 Hz sweep now swings through the NBS up to 7 Hz (with the elastic membrane it stayed in the upper
 # well after 4 s), so the filter chain's delay during the fast snaps weighs more.  Other seeds
 # move the noisy peaks (docs/ARCHITECTURE.md), the noise-free ones not at all.
 @pytest.mark.parametrize("name", ["Sine0p5Hz", "Sweep0to2Hz", "Sweep0to10Hz", "SquareWave"])

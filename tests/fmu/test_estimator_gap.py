@@ -2,7 +2,7 @@
 with an independent RC circuit (scipy.signal.lsim) and the amplifier's measurement noise.
 
 Two losses: the current channel dropping abruptly (i = 0, v held at 300 V, exactly as in
-the issue's probe) and the injection simply switched off (v = 300 V, the RC current
+the original probe) and the injection simply switched off (v = 300 V, the RC current
 decaying with Rs C = 0.19 ms into noise).  Checked: finite outputs throughout, C_hat within
 2 % of its last good value from 5 ms after the loss to the end of the gap, excited = 0
 there, C_hat within 2 % of the true C from 20 ms after the return, and the two warnings in

@@ -8,17 +8,14 @@ from ..analysis.best import write_best
 from ..analysis.calibration import CALIBRATION_FILE, calibrate
 from ..analysis.layout import CALIBRATION_DIR
 from ..cosim.packaging import pack_all
-from .common import interval_option, project, warn_if_fmus_stale
+from .common import project, results_options, warn_if_fmus_stale
 
 
 def add_parser(sub):
     """Register ``deasense calibrate``."""
     c = sub.add_parser("calibrate", help="run the calibration experiment and write the "
                                          "calibration (ssp/src/calibration.ssv)")
-    c.add_argument("--out", default="results", help="results folder; files in <out>/calibration/")
-    c.add_argument("--csv", action="store_true")
-    interval_option(c)
-    c.add_argument("--quiet", action="store_true")
+    results_options(c, "calibration")
     c.add_argument("--config", choices=("paper", "best"), default="paper",
                    help="best: fit the best configuration's own calibration on the calibration "
                         "run and write best.ssv instead")

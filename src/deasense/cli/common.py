@@ -15,6 +15,16 @@ def interval_option(parser):
                              f"(default {OUTPUT_INTERVAL * 1e3:g} ms; 0: every step)")
 
 
+def results_options(parser, folder: str):
+    """``--out``, ``--csv``, ``--output-interval`` and ``--quiet`` of a command that writes its
+    data into ``<out>/<folder>/``."""
+    parser.add_argument("--out", default="results",
+                        help=f"results folder; files in <out>/{folder}/ (default results/)")
+    parser.add_argument("--csv", action="store_true", help="write CSV beside the NPZ")
+    interval_option(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def project() -> projects.Project:
     """The project folder of this command (``--root``, ``$DEASENSE_ROOT``, the current folder)."""
     return projects.current()

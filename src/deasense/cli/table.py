@@ -8,24 +8,23 @@ from pathlib import Path
 from ..analysis.layout import TABLE_DIR
 from ..analysis.table import table_iv
 from ..cosim.masters import MASTERS
-from .common import interval_option, project, warn_if_fmus_stale
+from .common import project, results_options, warn_if_fmus_stale
 
 
 def add_parser(sub):
     """Register ``deasense table``."""
     t = sub.add_parser("table", help="calibrate if needed, run the paper's runs, print Table IV; "
                                      "results in <out>/table/")
-    t.add_argument("--out", default="results", help="results folder; files in <out>/table/")
-    t.add_argument("--master", choices=MASTERS, default="runner")
-    t.add_argument("--recalibrate", action="store_true")
+    results_options(t, "table")
+    t.add_argument("--master", choices=MASTERS, default="runner",
+                   help="the master of the validation runs (the noise-free pass runs on the cores)")
+    t.add_argument("--recalibrate", action="store_true",
+                   help="run the calibration experiment even when the calibration is current")
     t.add_argument("--no-noise-free", action="store_true",
                    help="skip the second table (the same runs without measurement noise)")
-    t.add_argument("--csv", action="store_true", help="write CSV beside the NPZ")
-    interval_option(t)
     t.add_argument("--jobs", type=int, metavar="N",
                    help="run the independent runs in N worker processes (default: all cores; "
                         "1: one after the other in this process); the output is the same")
-    t.add_argument("--quiet", action="store_true")
     t.add_argument("--config", choices=("paper", "best"), default="paper",
                    help="best: also the best configuration (ssp/Best.ssv) on the same runs, its "
                         "Table IV beside the paper configuration's and the ratios")
