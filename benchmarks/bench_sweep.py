@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from common import SHORT  # noqa: E402
 
+from deasense.analysis.accuracy import SETTLE_TIME, sweep_figures  # noqa: E402
 from deasense.cosim.parallel import local_client  # noqa: E402
 from deasense.cosim.sweep import (file_digest, grid_points, parse_grid, run_point,  # noqa: E402
                                   run_sweep)
@@ -48,7 +49,7 @@ def empty_point(task):
 
 def main():
     if not SSP.exists():
-        sys.exit("build first: python build_fmus.py")
+        sys.exit("build first: deasense build (or python build_fmus.py)")
     points = grid_points(GRIDS)
     n = len(points)
     print(f"{n} points of {SSP.name}, {STOP:g} s each on the runner master; "
@@ -56,7 +57,8 @@ def main():
     digest = file_digest(SSP)
     t = time.perf_counter()
     base = [run_point({"ssp": str(SSP), "ssp_sha256": digest, "master": "runner",
-                       "stop_time": STOP, "parameters": p, "core": None}) for p in points]
+                       "stop_time": STOP, "parameters": p, "core": None,
+                       "metrics": sweep_figures}) for p in points]
     t_base = time.perf_counter() - t
     assert all(r["status"] == "ok" for r in base), base
 
@@ -71,8 +73,8 @@ def main():
     for w in (1, 2):
         with tempfile.TemporaryDirectory() as out:
             t = time.perf_counter()
-            s = run_sweep(SSP, GRIDS, out, stop_time=STOP, master="runner", workers=w,
-                          progress=False, plot=False)
+            s = run_sweep(SSP, GRIDS, out, metrics=sweep_figures, settle_time=SETTLE_TIME,
+                          stop_time=STOP, master="runner", workers=w, progress=False)
             runs[w] = (time.perf_counter() - t, s.rows)
         assert all(r["status"] == "ok" for r in s.rows), s.failed
     assert [{k: r[k] for k in FIGS} for r in runs[1][1]] == \
@@ -83,8 +85,8 @@ def main():
         with tempfile.TemporaryDirectory() as out:
             t = time.perf_counter()
             run_sweep(SSP, [parse_grid(f"amplifier.seed=1:{EMPTY}:{EMPTY}")], out, stop_time=STOP,
-                      master="runner", workers=1, progress=False, plot=False,
-                      point_function=empty_point)
+                      master="runner", workers=1, progress=False, metrics=sweep_figures,
+                      settle_time=SETTLE_TIME, point_function=empty_point)
             t_empty = time.perf_counter() - t - start[1]
 
     rate = lambda sec: 60.0 * n / sec  # noqa: E731

@@ -144,14 +144,14 @@ def write_best(path=None, config: dict = CONFIG,
         raise ValueError(f"the best configuration names unknown estimator parameters {unknown}")
     text = sspfile.to_bytes(sspfile.parameter_set_element("Best", values, specs)).decode()
     options = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in config.items())
-    header = (f"<!-- Written by deasense.analysis.best.write_best (`deasense calibrate --config "
-              f"best`): the project's best self-sensing configuration ({options}) with its own "
+    header = (f"<!-- Written by deasense.analysis.best.write_best (`deasense calibrate` with the "
+              f"config option best): the project's best self-sensing configuration ({options}) with its own "
               f"calibration, fitted on the Calibration run only ({summary['samples']} samples after "
               f"the settling time; fit residual RMS {summary['rms_um']:.2f} um, max "
               f"{summary['max_um']:.2f} um). Apply on top of any validation .ssp (ssp/Best.ssv, "
               f"copied there by deasense build). Do not edit by hand. fingerprint: "
               f"{fingerprint(config, project)} -->\n")
-    if "--" in header[4:-4].replace("--config", ""):
+    if "--" in header[4:-5]:
         raise ValueError("an XML comment cannot hold '--'")
     text = text.replace("?>\n", "?>\n" + header, 1)
     src.parent.mkdir(parents=True, exist_ok=True)
