@@ -42,14 +42,15 @@ def signal_after(proc, sig, seconds, marker):
 @pytest.mark.parametrize("sig,code,name", [(signal.SIGINT, 130, "SIGINT"),
                                            (signal.SIGTERM, 143, "SIGTERM")])
 def test_run_stops_with_one_line_and_writes_nothing(built, tmp_path, sig, code, name):
+    # 60 s simulated: far longer than the wait, whatever the machine's speed
     proc = start(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--master", "cores", "--quiet",
-                  "--out", str(tmp_path / "results")], tmp_path)
+                  "--stop-time", "60", "--out", str(tmp_path / "results")], tmp_path)
     rc, out, err = signal_after(proc, sig, 1.0,
                                 lambda: list((tmp_path / "results").glob("runs/*/.lock")))
     assert rc == code, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith(f"deasense: interrupted ({name}) at t = ") and "of 10 s" in lines[0]
+    assert lines[0].startswith(f"deasense: interrupted ({name}) at t = ") and "of 60 s" in lines[0]
     assert lines[0].endswith("nothing written")
     assert not (tmp_path / "results").exists() or not any(
         p.is_file() for p in (tmp_path / "results").rglob("*")), list((tmp_path / "results").rglob("*"))
@@ -59,12 +60,14 @@ def test_an_interrupted_stream_reads_back_marked_incomplete(built, tmp_path):
     from deasense.cosim.results import Result
     stream = tmp_path / "long.npz"
     proc = start(["run", str(built["ssp"] / "Sine0p5Hz.ssp"), "--master", "cores", "--quiet",
-                  "--stream", str(stream), "--output-interval", "0.001"], tmp_path)
+                  "--stop-time", "60", "--stream", str(stream), "--output-interval", "0.001"],
+                 tmp_path)
     rc, out, err = signal_after(proc, signal.SIGINT, 2.0, lambda: list(tmp_path.glob("long.npz*")))
     assert rc == 130 and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1 and "kept" in err, err
     r = Result.load(stream)
-    assert r.meta["complete"] is False and 0 < r.time[-1] < 20.0
+    assert "at t = " in err and "of 60 s" in err, err
+    assert r.meta["complete"] is False and 0 < r.time[-1] < 60.0
     assert r.time[-1] == pytest.approx(r.meta["time_reached"], abs=2e-3)
 
 
