@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from .. import __version__
 from ..analysis.layout import OUTPUT_INTERVAL
 from ..cosim import project as projects
 from ..fmu.contents import fmus_are_current
@@ -34,5 +35,5 @@ def warn_if_fmus_stale(proj: projects.Project) -> None:
     """A line on stderr when the FMUs are missing or do not carry the installed package."""
     if not fmus_are_current(proj.fmu_dir):
         print(f"warning: {proj.display(proj.fmu_dir)}/ does not hold FMUs of the installed deasense "
-              f"{__import__('deasense').__version__}; run `deasense build` (the runs below use the "
+              f"{__version__}; run `deasense build` (the runs below use the "
               "FMUs as they are)", file=sys.stderr)
