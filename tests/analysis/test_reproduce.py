@@ -16,8 +16,13 @@ def test_reproduce_quick_writes_the_report(built, tmp_path, capsys):
         assert sorted(rep[t]) == ["0.5", "1.0", "2.0"] and all(len(r) == 5 for r in rep[t].values())
         assert all(v is not None and v > 0 for r in rep[t].values() for v in r)
     assert "1.91" in md and "18.52" in md                 # paper cells (Tables II, III, 1 Hz, 1 kHz)
-    # Table IV: paper, default, noise-free and every non-ideality; verdicts with numbers
-    assert set(rep["table_IV"]) == {"default", "noise_free", "thinning", "visco_C", "drift", "phase_lag"}
+    # Table IV: paper, default, noise-free, every non-ideality, the paper device and the device
+    # with each of its mechanisms off; verdicts with numbers
+    assert set(rep["table_IV"]) == {"default", "noise_free", "thinning", "visco_C", "drift", "phase_lag",
+                                    "paper_device", "paper_device_no_drift", "paper_device_no_visco",
+                                    "paper_device_no_noise"}
+    assert set(rep["paper_device"]["verdicts"]) == set(rep["paper_device"]["rows"])
+    assert "## The paper device" in md
     assert "-0.66 / 1.40 / 1.86" in md
     assert len(rep["verdicts"]) >= 12
     assert all(v["verdict"] in ("reproduced", "partly", "not") and v["number"] for v in rep["verdicts"])

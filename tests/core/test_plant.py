@@ -216,7 +216,8 @@ def test_hold_1_cubic_hermite_against_solve_ivp():
 def test_non_idealities_default_off_and_act_as_documented():
     base = DEAPlantCore(drive=2)
     base.initialize(0.0, v=300.0, d_in=3e-3)
-    for name in ("c_voltage", "c_visco", "eps_shift", "eps_drift"):
+    for name in ("c_voltage", "c_visco", "eps_shift", "eps_drift", "drift_c0", "drift_cs",
+                 "session_start"):
         assert base.params[name] == 0.0
     # thinning: C x (1 + c_voltage v_C^2) at a fixed stroke
     th = DEAPlantCore(drive=2, c_voltage=2e-9)
@@ -237,6 +238,27 @@ def test_non_idealities_default_off_and_act_as_documented():
     rising = (np.gradient(out["d"]) > 0)[10000:]
     dev = (out["C"] / ideal - 1)[10000:]
     assert np.mean(dev[rising]) > 1e-3 and np.mean(dev[~rising]) < -1e-3
+
+
+def test_session_drift_changes_the_c_stroke_map_as_documented():
+    """C = C0 (s (1 + drift_c0 g) + drift_cs g (s - 1)), g = 1 - exp(-t_s / drift_tau) on the
+    session clock: nothing at the start of the session, the full drift long after it."""
+    a, b, tau = -0.0165, 0.0463, 300.0
+    for start, d in ((0.0, 3e-3), (300.0, 3e-3), (1e5, 2.4e-3), (1e5, 5.5e-3)):
+        core = DEAPlantCore(drive=2, drift_c0=a, drift_cs=b, drift_tau=tau, session_start=start)
+        core.initialize(0.0, v=300.0, d_in=d)
+        run(core, np.full(2000, 300.0), d_in=d, names=("C",))
+        e = d * d / core.constants["w"] ** 2
+        g = 1.0 - math.exp(-(start + 0.1) / tau)
+        expected = core.constants["c0"] * ((1.0 + e) * (1.0 + a * g) + b * g * e)
+        assert core.C == pytest.approx(expected, rel=1e-12)
+    # the session clock alone (no drift) changes nothing, bit for bit
+    ref = DEAPlantCore(drive=1)
+    ref.initialize(0.0, v=300.0)
+    late = DEAPlantCore(drive=1, session_start=900.0)
+    late.initialize(0.0, v=300.0)
+    u = 300.0 + 100.0 * np.sin(2 * np.pi * 1000.0 * np.arange(400) * 50e-6)
+    assert np.array_equal(run(ref, u, names=("i", "C"))["i"], run(late, u, names=("i", "C"))["i"])
 
 
 def test_stroke_converges_with_the_step():

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..files import atomic_write
 from . import bench
+from . import device as devices
 from .accuracy import SETTLE_TIME, error_figures
 from ..cosim import project as projects
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
@@ -137,14 +138,15 @@ def _fig16(out, r, keep, fm, noise):
 def validation_job(key, common, validation_only, stops, with_traces=False):
     """Calibration run, fit, the four validation runs with that fit: Table IV of one config."""
     from ..cosim.system import run_system
-    from .calibration_fit import fit_calibration
-    from ..core.estimator.calibration import polynomial
+    from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
     t0 = time.perf_counter()
     cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"), parameters=common)
     keep = cal.time >= cal.time[0] + SETTLE_TIME
-    fit = fit_calibration(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
-    pc = [fit[k] for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")]
-    resid = np.array([polynomial(c, *pc) for c in cal["estimator.C_hat"][keep]]) - cal["plant.d"][keep]
+    if int(common.get("estimator.calib_map", 0)) == 1:
+        fit = fit_physics_map(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
+    else:
+        fit = fit_calibration(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
+    resid = calibration_map(fit)(cal["estimator.C_hat"][keep]) - cal["plant.d"][keep]
     out = {"key": key, "fit": fit, "fit_resid_rms": float(np.sqrt(np.mean(resid ** 2))),
            "fit_resid_max": float(np.max(np.abs(resid))),
            "cal_range": (float(cal["plant.d"][keep].min()), float(cal["plant.d"][keep].max())),
@@ -205,6 +207,9 @@ def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
     val_specs = [("default", {}, {}, stops, True), ("noise_free", quiet, {}, stops, False)]
     for key, (_, common, vonly) in NONIDEAL.items():
         val_specs.append((key, common, vonly, stops, False))
+    # the paper device, then with each of its mechanisms switched off in turn
+    for key, common in devices.ablation(devices.read_device()).items():
+        val_specs.append((key, common, {}, stops, False))
     clean_specs = [(1.0, fe, 1.0, 0.15 if quick else None, False) for fe in BENCH_SENSING]
     log(f"reproduce: {len(bench_specs) + len(clean_specs)} bench runs, {len(val_specs)} Table IV "
         f"configurations{' (quick)' if quick else ''}")
@@ -306,6 +311,9 @@ def analyse(benches, clean, vals, quick) -> dict:
                                 "range_mm": [x * 1e3 for x in v["cal_range"]]} for k, v in vals.items()},
             "table_II_2Hz_over_0p5Hz": ii_fm, "windows": windows, "verdicts": verdicts,
             "nonideal": {k: t for k, (t, _, _) in NONIDEAL.items()},
+            "paper_device": {"values": devices.read_device(), "rows": devices.ABLATION_TITLES,
+                             "verdicts": {k: devices.paper_criteria(table_iv[k], paper_iv)
+                                          for k in devices.ABLATION_TITLES if k in table_iv}},
             "bench_wall_s": sum(b["wall"] for b in benches.values()),
             "validation_wall_s": {k: v["wall"] for k, v in vals.items()}}
 
@@ -412,6 +420,26 @@ def _shape_paragraph(rep, names):
     return [text, ""]
 
 
+def _paper_device_section(rep):
+    """The paper device beside the paper: the criteria per run, for the device and for the
+    device with each mechanism switched off."""
+    pd = rep["paper_device"]
+    L = ["## The paper device (ssp/PaperDevice.ssv)", "",
+         "Values: " + ", ".join(f"`{k}` = {v:g}" for k, v in pd["values"].items()) + ". "
+         "The criteria per run: RMS and peak each 0.7-1.4x the paper's, |mean| <= 0.7 points, "
+         "peak/RMS <= 2 (the user guide's \"The paper's device\").", "",
+         "| configuration | " + " | ".join(TITLES[n] for n in VALIDATION) + " |",
+         "|---|" + "---|" * len(VALIDATION)]
+    for key, verdict in pd["verdicts"].items():
+        cells = []
+        for n in VALIDATION:
+            v = verdict[n]
+            cells.append(f"RMS {v['rms_ratio']:.2f}x, peak {v['peak_ratio']:.2f}x, "
+                         f"p/R {v['peak_over_rms']:.2f}: **{'yes' if v['ok'] else 'no'}**")
+        L.append(f"| {pd['rows'][key]} | " + " | ".join(cells) + " |")
+    return L + [""]
+
+
 def render_markdown(rep) -> str:
     """The report as markdown (tables with the paper beside, verdicts, figures)."""
     L = ["# Sec. IV of Rizzello et al. regenerated from the co-simulation", ""]
@@ -446,6 +474,7 @@ def render_markdown(rep) -> str:
         *rep["paper_IV"][n], rep["paper_IV"][n][2] / rep["paper_IV"][n][1]) for n in VALIDATION) + " |")
     names = {"default": "simulation (default noise)", "noise_free": "simulation, no measurement noise"}
     names.update({k: f"+ {t}" for k, t in rep["nonideal"].items()})
+    names.update(rep["paper_device"]["rows"])
     for key, rows in rep["table_IV"].items():
         L.append(f"| {names.get(key, key)} | " + " | ".join(
             "{:.2f} / {:.2f} / {:.2f} ({:.1f})".format(rows[n]["mean"], rows[n]["rms"], abs(rows[n]["peak"]),
@@ -455,6 +484,7 @@ def render_markdown(rep) -> str:
           "without, validated with the permittivity shift). Calibration residuals: "
           + "; ".join(f"{k} {c['resid_rms_um']:.1f} um RMS" for k, c in rep["calibration"].items()) + ".", ""]
     L += _shape_paragraph(rep, names)
+    L += _paper_device_section(rep)
     L += ["## Verdicts per finding of Sec. IV.A", "", "| finding | verdict | number | why |",
           "|---|---|---|---|"]
     for v in rep["verdicts"]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..analysis.best import write_best
+from ..analysis.device import DEVICES, SHIPPED, write_calibration
 from ..analysis.calibration import CALIBRATION_FILE, calibrate
 from ..analysis.layout import CALIBRATION_DIR
 from ..cosim.packaging import pack_all
@@ -19,6 +20,10 @@ def add_parser(sub):
     c.add_argument("--config", choices=("paper", "best"), default="paper",
                    help="best: fit the best configuration's own calibration on the calibration "
                         "run and write best.ssv instead")
+    c.add_argument("--device", choices=DEVICES, default="ideal",
+                   help="paper: fit on the paper device's calibration run (ssp/PaperDevice.ssv) "
+                        "and write paper_device_calibration.ssv (with --config best: "
+                        "paper_device_best.ssv)")
     c.set_defaults(func=cmd_calibrate)
     return c
 
@@ -27,6 +32,14 @@ def cmd_calibrate(args):
     """Fit and write the calibration, repack the SSPs."""
     proj = project()
     warn_if_fmus_stale(proj)
+    if args.device == "paper":
+        path, values = write_calibration(args.config, proj)
+        pack_all(proj)
+        print(f"{args.config} configuration on the paper device: " + ", ".join(
+            f"{k} = {v:.6g}" for k, v in values.items()))
+        print(f"wrote {proj.display(path)} and repacked the SSPs (ssp/{SHIPPED[path.name]} is its "
+              "copy)")
+        return 0
     if args.config == "best":
         path, values = write_best(project=proj)
         pack_all(proj)

@@ -1,11 +1,13 @@
 """``deasense table``: the main job: calibrate if needed, the paper's four validation runs,
-Table IV beside the paper's (:func:`deasense.analysis.table.table_iv`); ``<out>/table/``."""
+Table IV beside the paper's (:func:`deasense.analysis.table.table_iv`); ``<out>/table/``
+(``--device paper``: on the paper device, ``<out>/table_paper_device/``)."""
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
 from ..analysis.layout import TABLE_DIR
+from ..analysis.device import DEVICES
 from ..analysis.table import table_iv
 from ..cosim.masters import MASTERS
 from .common import project, results_options, warn_if_fmus_stale
@@ -28,6 +30,10 @@ def add_parser(sub):
     t.add_argument("--config", choices=("paper", "best"), default="paper",
                    help="best: also the best configuration (ssp/Best.ssv) on the same runs, its "
                         "Table IV beside the paper configuration's and the ratios")
+    t.add_argument("--device", choices=DEVICES, default="ideal",
+                   help="paper: every run on the paper device (ssp/PaperDevice.ssv), each "
+                        "configuration calibrated on that device's calibration run when its "
+                        "calibration is not current; results in <out>/table_paper_device/")
     t.set_defaults(func=cmd_table)
     return t
 
@@ -36,8 +42,9 @@ def cmd_table(args):
     """Run the main job and print Table IV."""
     proj = project()
     warn_if_fmus_stale(proj)
-    table_iv(Path(args.out) / TABLE_DIR, proj, master=args.master, jobs=args.jobs,
+    folder = TABLE_DIR if args.device == "ideal" else f"{TABLE_DIR}_{args.device}_device"
+    table_iv(Path(args.out) / folder, proj, master=args.master, jobs=args.jobs,
              recalibrate=args.recalibrate, noise_free=not args.no_noise_free, csv=args.csv,
              output_interval=args.output_interval, quiet=args.quiet, config=args.config,
-             echo=print, note=lambda s: print(s, file=sys.stderr))
+             echo=print, note=lambda s: print(s, file=sys.stderr), device=args.device)
     return 0

@@ -23,6 +23,11 @@ from .ssp import _q
 
 DEFAULT_SSP = "DEASelfSensing"
 
+#: parameter sets among the sources -> their copies in ssp/ (names of the interface)
+SHIPPED_SETS = {"best.ssv": "Best.ssv", "paper_device.ssv": "PaperDevice.ssv",
+                "paper_device_calibration.ssv": "PaperDeviceCalibration.ssv",
+                "paper_device_best.ssv": "PaperDeviceBest.ssv"}
+
 #: Systems around the one-FMU self-sensing actuator (its own base SSD).  The calibration's
 #: estimator.* parameters go to the component whose FMU holds the estimator (compose_ssd).
 ACTUATOR = {
@@ -143,11 +148,14 @@ def pack_all(project: projects.Project | None = None) -> list[Path]:
     out.append(pack(DEFAULT, project, archive_name=DEFAULT_SSP))
     out += [pack(name, project) for name in CLOSED_LOOP]
     out += [pack(name, project) for name in ACTUATOR]
-    best = project.source("best.ssv")
-    if best.exists():
-        # the best configuration (estimator.* only, with its own calibration) applies on top
-        # of any validation .ssp; `deasense calibrate --config best` writes it
-        target = Path(ssp_dir) / "Best.ssv"
-        atomic_write(target, best.read_bytes())
-        out.append(target)
+    # parameter sets that apply on top of the validation .ssp files: the best configuration
+    # (estimator.* only, with its own calibration; `deasense calibrate --config best`), the
+    # paper device (plant.* and amplifier.*) and its calibrations (`deasense calibrate
+    # --device paper [--config best]`)
+    for source, shipped in SHIPPED_SETS.items():
+        src = project.source(source)
+        if src.exists():
+            target = Path(ssp_dir) / shipped
+            atomic_write(target, src.read_bytes())
+            out.append(target)
     return out

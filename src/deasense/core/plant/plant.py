@@ -184,6 +184,18 @@ PARAMETERS: tuple[Param, ...] = (
           "temperature between the calibration and this run)", -0.5, 0.5),
     Param("eps_drift", 0.0, "1/s", "slow relative drift of the permittivity during the run, "
           "eps_r (1 + eps_shift + eps_drift (t - t0))", -0.01, 0.01),
+    # The session drift of the capacitance-stroke map (the paper device, docs/guide/paper_device.md).
+    Param("drift_c0", 0.0, "", "session drift of the flat-state capacitance (permittivity and "
+          "electrode coverage of the film), reached as 1 - exp(-t_s / drift_tau) on the session "
+          "clock t_s = session_start + t - t0", -0.2, 0.2),
+    Param("drift_cs", 0.0, "", "session drift of the strain term of C(d): C = C0 (s (1 + drift_c0 g) "
+          "+ drift_cs g (s - 1)), g = 1 - exp(-t_s / drift_tau) (the strain sensitivity of the "
+          "electrode coverage changing as the electrodes condition)", -0.5, 0.5),
+    Param("drift_tau", 300.0, "s", "time constant of the session drift (warm-up and conditioning "
+          "of the device on the bench)", 1e-3, 1e7),
+    Param("session_start", 0.0, "s", "start of this run on the session clock, counted from the "
+          "start of the calibration run (the experiments bind it; it matters only with a "
+          "session drift)", 0.0, 1e7),
 )
 
 INPUTS: tuple[Signal, ...] = (
@@ -377,6 +389,9 @@ class DEAPlantCore(CoreBase):
         self._eps = (1.0 + p["eps_shift"], p["eps_drift"])
         self._nonideal = (p["c_voltage"] != 0.0 or p["c_visco"] != 0.0 or p["eps_shift"] != 0.0
                           or p["eps_drift"] != 0.0)
+        self._drift = (p["drift_c0"], p["drift_cs"], p["drift_tau"], p["session_start"])
+        if p["drift_c0"] != 0.0 or p["drift_cs"] != 0.0:
+            self._nonideal = True
         self._hcache = None
         self._hk = None
         self._initialized = False
@@ -436,6 +451,17 @@ class DEAPlantCore(CoreBase):
         g = self._eps[0] + self._eps[1] * (t - self._t0)
         return g * (1.0 + self._cv * v_c * v_c)
 
+    def drift_terms(self, t: float) -> tuple[float, float]:
+        """The session drift at time t: (1 + drift_c0 g, drift_cs g) with g = 1 - exp(-t_s /
+        drift_tau) on the session clock t_s = session_start + t - t0, so that C = C0 (s (1 +
+        drift_c0 g) + drift_cs g (s - 1)) (times :meth:`capacitance_factor`); (1, 0) without
+        a drift."""
+        a, b, tau, start = self._drift
+        if a == 0.0 and b == 0.0:
+            return 1.0, 0.0
+        g = 1.0 - math.exp(-(start + t - self._t0) / tau)
+        return 1.0 + a * g, b * g
+
     def initialize(self, t0: float = 0.0, v: float | None = None, d_in: float | None = None,
                    dv: float | None = None, F_ext: float | None = None) -> None:
         """Static equilibrium at t0 for the start values of v and F_ext (0 V, 0 N unless
@@ -471,6 +497,9 @@ class DEAPlantCore(CoreBase):
         c = membrane.capacitance(d, k["c0"], w)
         rs = electrodes.series_resistance(d, 0.0, p["R_a"], p["R_e0"], w, p["beta_h"], p["beta_r"])
         rl = electrodes.leakage_resistance(c, k["tau_l"])
+        if self._drift[0] or self._drift[1]:
+            da, db = self.drift_terms(t0)
+            c = k["c0"] * (da * (1.0 + d * d / (w * w)) + db * (d * d / (w * w)))
         c *= self.capacitance_factor(t0, v * rl / (rs + rl))
         self._c_initial = c
         q = c * v * rl / (rs + rl)
@@ -542,7 +571,8 @@ class DEAPlantCore(CoreBase):
         #                                         relaxation for the frozen midpoint strain)
         if self._nonideal:
             cf = self.capacitance_factor(t + hh, self.v_C)
-            cm = c0 * cf * (sm + self._cx * (em - ev0) * dech)
+            da, db = self.drift_terms(t + hh)
+            cm = c0 * cf * (sm * da + db * em + self._cx * (em - ev0) * dech)
         else:
             cm = c0 * sm
         icm = 1.0 / cm
@@ -584,7 +614,9 @@ class DEAPlantCore(CoreBase):
         s1 = 1.0 + e1
         if self._nonideal:
             cf1 = self.capacitance_factor(t + h, self.v_C)
-            c1 = c0 * cf1 * (s1 + self._cx * (e1 - ev1))
+            da, db = self.drift_terms(t + h)
+            c1 = c0 * cf1 * (s1 * da + db * e1 + self._cx * (e1 - ev1))
+            cf1 *= da + db                      # dC/dd = c0 cf (da + db) 2 d / w^2 for F_el
         else:
             cf1 = 1.0
             c1 = c0 * s1

@@ -1,0 +1,70 @@
+"""The paper's device (ssp/PaperDevice.ssv): the paper configuration reproduces the paper's
+Table IV there, on noise seeds nothing was tuned on.
+
+The device was tuned on the shipped seeds (calibration 1, validation 2-5) and spot-checked on
+101-105, 201-205 and 301-305; this test uses 401-405 and 501-505 (the calibration run first,
+then the four validation runs in Table IV order).  Every calibration is refitted here on the
+device's own calibration run with the test's seed, not read from the shipped file.
+"""
+import pytest
+
+from deasense.analysis import device
+from deasense.analysis.accuracy import error_figures
+from deasense.analysis.best import fit_calibration_for
+from deasense.cosim.experiments import EXPERIMENTS, VALIDATION
+from deasense.cosim.system import run_system
+
+SEEDS = ((401, 402, 403, 404, 405), (501, 502, 503, 504, 505))
+
+
+def test_device_file_holds_the_device_only_and_every_mechanism_is_off_by_default(built):
+    from deasense.core.amplifier.amplifier import AmplifierCore
+    from deasense.core.plant.plant import DEAPlantCore
+    values = device.read_device()
+    assert values and all(k.startswith(("plant.", "amplifier.")) for k in values)
+    plant = {p.name: p.default for p in DEAPlantCore.PARAMETERS}
+    for name in ("drift_c0", "drift_cs", "c_visco"):
+        assert plant[name] == 0.0 and values[f"plant.{name}"] != 0.0
+    amp = {p.name: p.default for p in AmplifierCore.PARAMETERS}
+    assert values["amplifier.i_noise"] < amp["i_noise"] and values["amplifier.v_noise"] < amp["v_noise"]
+    assert (built["ssp"] / "PaperDevice.ssv").read_bytes() == (
+        device.projects.SOURCES / device.DEVICE_FILE).read_bytes()
+
+
+def test_device_file_with_another_component_is_refused_in_one_line(tmp_path):
+    bad = tmp_path / "dev.ssv"
+    bad.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<ssv:ParameterSet xmlns:ssv='
+                   '"http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" '
+                   'name="x"><ssv:Parameters><ssv:Parameter name="estimator.mu"><ssv:Real '
+                   'value="0.5"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>\n')
+    with pytest.raises(device.DeviceError) as err:
+        device.read_device(path=bad)
+    message = str(err.value)
+    assert "dev.ssv" in message and "estimator.mu" in message and "\n" not in message
+
+
+@pytest.mark.parametrize("config", ["paper", "best"])
+def test_shipped_device_calibrations_are_current_and_refit_to_the_same_values(built, config):
+    assert device.calibration_state(config) == "current", (
+        f"run `deasense calibrate --device paper --config {config}` and commit the file")
+    shipped = device.read_calibration(config)
+    assert all(k.startswith("estimator.") for k in shipped)
+    calib, _ = fit_calibration_for({**device.read_device(), **device.config_of(config)},
+                                   built["ssp"] / "Calibration.ssp")
+    for k, v in calib.items():
+        assert v == pytest.approx(shipped[k], rel=1e-9, abs=1e-15)
+    name = device.SHIPPED[device.FILES[config]]
+    assert (built["ssp"] / name).read_bytes() == (device.projects.SOURCES / device.FILES[config]).read_bytes()
+
+
+@pytest.mark.parametrize("seeds", SEEDS, ids=lambda s: f"seeds{s[0]}")
+def test_paper_configuration_reproduces_table_iv_on_the_paper_device(built, seeds):
+    dev = device.read_device()
+    calib, _ = fit_calibration_for({**dev, "amplifier.seed": seeds[0]}, built["ssp"] / "Calibration.ssp")
+    rows = {}
+    for name, seed in zip(VALIDATION, seeds[1:]):
+        e = error_figures(run_system(built["ssp"] / f"{name}.ssp",
+                                     parameters={**dev, **calib, "amplifier.seed": seed}))
+        rows[name] = {"mean": e.mean, "rms": e.rms, "peak": e.peak}
+    verdict = device.paper_criteria(rows, {n: EXPERIMENTS[n].paper_errors for n in VALIDATION})
+    assert all(v["ok"] for v in verdict.values()), verdict
