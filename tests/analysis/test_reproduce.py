@@ -20,7 +20,9 @@ def test_reproduce_quick_writes_the_report(built, tmp_path, capsys):
     # with each of its mechanisms off; verdicts with numbers
     assert set(rep["table_IV"]) == {"default", "noise_free", "thinning", "visco_C", "drift", "phase_lag",
                                     "paper_device", "paper_device_no_drift", "paper_device_no_visco",
-                                    "paper_device_no_noise"}
+                                    "paper_device_no_noise", "thinning_best", "visco_C_best",
+                                    "drift_best", "phase_lag_best", "paper_device_best"}
+    assert set(rep["best_per_device"]) == {"thinning", "visco_C", "drift", "phase_lag", "paper_device"}
     assert set(rep["paper_device"]["verdicts"]) == set(rep["paper_device"]["rows"])
     assert "## The paper device" in md
     assert "-0.66 / 1.40 / 1.86" in md

@@ -68,3 +68,16 @@ def test_paper_configuration_reproduces_table_iv_on_the_paper_device(built, seed
         rows[name] = {"mean": e.mean, "rms": e.rms, "peak": e.peak}
     verdict = device.paper_criteria(rows, {n: EXPERIMENTS[n].paper_errors for n in VALIDATION})
     assert all(v["ok"] for v in verdict.values()), verdict
+
+
+def test_table_command_on_the_paper_device(built, tmp_path, capsys):
+    """`deasense table --device paper` prints Table IV on the device beside the paper's (the
+    shipped calibration is current, so nothing is refitted) and writes it whole."""
+    from deasense.cli import main
+    assert main(["table", "--device", "paper", "--master", "cores", "--no-noise-free", "--jobs", "2",
+                 "--quiet", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "on the paper device" in out and "-0.66 / 1.40 / 1.86" in out
+    assert "running the calibration experiment" not in out
+    text = (tmp_path / "table_paper_device" / "table_iv.txt").read_text()
+    assert "Sinewave at 0.5 Hz" in text and "PaperDeviceCalibration.ssv" in text

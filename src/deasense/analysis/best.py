@@ -138,25 +138,33 @@ def write_best(path=None, config: dict = CONFIG,
     project = project or projects.current()
     src = project.local_sources / BEST_FILE if path is None else Path(path)
     values, summary = best_parameters(config, project=project)
+    options = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in config.items())
+    comment = (f"Written by deasense.analysis.best.write_best (`deasense calibrate` with the "
+               f"config option best): the project's best self-sensing configuration ({options}) with its own "
+               f"calibration, fitted on the Calibration run only ({summary['samples']} samples after "
+               f"the settling time; fit residual RMS {summary['rms_um']:.2f} um, max "
+               f"{summary['max_um']:.2f} um). Apply on top of any validation .ssp (ssp/Best.ssv, "
+               f"copied there by deasense build). Do not edit by hand. fingerprint: "
+               f"{fingerprint(config, project)}")
+    write_estimator_set(src, "Best", values, comment)
+    return src, values
+
+
+def write_estimator_set(path, name: str, values: dict, comment: str) -> Path:
+    """Write ``estimator.*`` ``values`` as the parameter set ``name`` with ``comment`` (one
+    XML comment after the declaration: it holds the fingerprint) whole or not at all."""
     specs = {f"estimator.{p.name}": p for p in SelfSensingEstimatorCore.PARAMETERS}
     unknown = [k for k in values if k not in specs]
     if unknown:
-        raise ValueError(f"the best configuration names unknown estimator parameters {unknown}")
-    text = sspfile.to_bytes(sspfile.parameter_set_element("Best", values, specs)).decode()
-    options = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in config.items())
-    header = (f"<!-- Written by deasense.analysis.best.write_best (`deasense calibrate` with the "
-              f"config option best): the project's best self-sensing configuration ({options}) with its own "
-              f"calibration, fitted on the Calibration run only ({summary['samples']} samples after "
-              f"the settling time; fit residual RMS {summary['rms_um']:.2f} um, max "
-              f"{summary['max_um']:.2f} um). Apply on top of any validation .ssp (ssp/Best.ssv, "
-              f"copied there by deasense build). Do not edit by hand. fingerprint: "
-              f"{fingerprint(config, project)} -->\n")
-    if "--" in header[4:-5]:
+        raise ValueError(f"{name} names unknown estimator parameters {unknown}")
+    if "--" in comment:
         raise ValueError("an XML comment cannot hold '--'")
-    text = text.replace("?>\n", "?>\n" + header, 1)
-    src.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(src, text)
-    return src, values
+    text = sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)).decode()
+    text = text.replace("?>\n", f"?>\n<!-- {comment} -->\n", 1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, text)
+    return path
 
 
 def read_best(path=None, project: projects.Project | None = None) -> dict:

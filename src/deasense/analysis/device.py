@@ -29,13 +29,11 @@ import json
 import re
 from pathlib import Path
 
-from ..core.estimator import SelfSensingEstimatorCore
 from ..cosim import project as projects
 from ..cosim import ssp as sspfile
 from ..cosim.packaging import SHIPPED_SETS
-from ..files import atomic_write
 from .best import CONFIG as IDEAL_BEST_CONFIG
-from .best import fit_calibration_for
+from .best import fit_calibration_for, write_estimator_set
 from .calibration import calibration_fingerprint
 
 #: the devices `deasense table --device` knows
@@ -48,8 +46,10 @@ BEST_FILE = "paper_device_best.ssv"
 SHIPPED = {k: v for k, v in SHIPPED_SETS.items() if k != "best.ssv"}
 
 #: The best configuration on the paper device: the ideal device's best configuration
-#: (:data:`deasense.analysis.best.CONFIG`), calibrated on the paper device's calibration run.
-BEST_CONFIG = dict(IDEAL_BEST_CONFIG)
+#: (:data:`deasense.analysis.best.CONFIG`) with the paper's cubic instead of the physics map
+#: of the cone (the drifted map is no longer the cone's; measured, the cubic is the better
+#: of the two on every run), calibrated on the paper device's calibration run.
+BEST_CONFIG = {**IDEAL_BEST_CONFIG, "estimator.calib_map": 0}
 
 #: what each configuration's calibration file is
 FILES = {"paper": CALIBRATION_FILE, "best": BEST_FILE}
@@ -113,23 +113,17 @@ def write_calibration(config: str = "paper", project: projects.Project | None = 
     options = config_of(config)
     calib, summary = fit_calibration_for({**device, **options}, project=project)
     values = {**options, **calib}
-    specs = {f"estimator.{p.name}": p for p in SelfSensingEstimatorCore.PARAMETERS}
     name = "PaperDeviceCalibration" if config == "paper" else "PaperDeviceBest"
-    text = sspfile.to_bytes(sspfile.parameter_set_element(name, values, specs)).decode()
     what = ("the paper configuration's calibration" if config == "paper" else
             "the best configuration for the paper device, options and calibration")
-    header = (f"<!-- Written by `deasense calibrate` with the device option paper"
-              f"{' and the config option best' if config == 'best' else ''}: {what}, fitted on "
-              f"the Calibration run of the paper device (PaperDevice.ssv) only ({summary['samples']} "
-              f"samples after the settling time; fit residual RMS {summary['rms_um']:.2f} um, max "
-              f"{summary['max_um']:.2f} um). Apply together with PaperDevice.ssv on top of a "
-              f"validation .ssp. Do not edit by hand. fingerprint: {fingerprint(config, project)} -->\n")
-    if "--" in header[4:-5]:
-        raise ValueError("an XML comment cannot hold '--'")
-    text = text.replace("?>\n", "?>\n" + header, 1)
+    comment = (f"Written by `deasense calibrate` with the device option paper"
+               f"{' and the config option best' if config == 'best' else ''}: {what}, fitted on "
+               f"the Calibration run of the paper device (PaperDevice.ssv) only ({summary['samples']} "
+               f"samples after the settling time; fit residual RMS {summary['rms_um']:.2f} um, max "
+               f"{summary['max_um']:.2f} um). Apply together with PaperDevice.ssv on top of a "
+               f"validation .ssp. Do not edit by hand. fingerprint: {fingerprint(config, project)}")
     target = project.local_sources / FILES[config] if path is None else Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(target, text)
+    write_estimator_set(target, name, values, comment)
     return target, values
 
 
@@ -151,7 +145,7 @@ def run_parameters(config: str = "paper", project: projects.Project | None = Non
 MECHANISMS = {
     "drift": ("session drift of the C-stroke map", ("plant.drift_c0", "plant.drift_cs")),
     "visco": ("C following the viscoelastic state", ("plant.c_visco",)),
-    "noise": ("the paper's measurement noise", ("amplifier.i_noise", "amplifier.v_noise")),
+    "noise": ("low noise of the paper's channels (the default noise instead)", ("amplifier.i_noise", "amplifier.v_noise")),
 }
 
 #: report rows of :func:`ablation`

@@ -112,7 +112,8 @@ def run_name(ssp, *, stop_time=None, step_size=None, master="runner", parameter_
     if master != "runner":
         parts.append(master)
     if parameter_set:
-        parts.append(f"pset-{Path(parameter_set).stem}")
+        sets = [parameter_set] if isinstance(parameter_set, (str, Path)) else list(parameter_set)
+        parts.extend(f"pset-{Path(p).stem}" for p in sets)
     for k, v in (overrides or {}).items():
         parts.append(f"{k}={_value_text(v)}")
     name = safe_name("+".join(parts))

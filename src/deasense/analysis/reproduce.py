@@ -26,6 +26,7 @@ from ..files import atomic_write
 from . import bench
 from . import device as devices
 from .accuracy import SETTLE_TIME, error_figures
+from .best import CONFIG as BEST_CONFIG
 from ..cosim import project as projects
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
 
@@ -43,6 +44,19 @@ NONIDEAL = {
               {}, {"plant.eps_shift": -0.01}),
     "phase_lag": ("current channel lagging by 5 us (1.8 deg at 1 kHz)",
                   {"amplifier.i_lag_tau": 5e-6}, {}),
+}
+
+
+#: The best configuration of each single non-ideality's device: options on top of the ideal
+#: device's best configuration (:data:`deasense.analysis.best.CONFIG`), each calibrated on that
+#: device's calibration run.  The physics map of the cone does not fit a thinning, drifting or
+#: viscoelastic C (the cubic does); the Kalman lead over-compensates a C that leads the stroke;
+#: a current-channel lag enters the charge fusion's C = q / (v - Rs i) as a resistance error.
+NONIDEAL_BEST = {
+    "thinning": {"estimator.calib_map": 0},
+    "visco_C": {"estimator.calib_map": 0, "estimator.kf_lead": 0.0},
+    "drift": {"estimator.calib_map": 0},
+    "phase_lag": {"estimator.calib_map": 0, "estimator.charge_fusion": 0, "estimator.kf_lead": 0.0004},
 }
 
 
@@ -208,8 +222,14 @@ def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
     for key, (_, common, vonly) in NONIDEAL.items():
         val_specs.append((key, common, vonly, stops, False))
     # the paper device, then with each of its mechanisms switched off in turn
-    for key, common in devices.ablation(devices.read_device()).items():
+    dev = devices.read_device()
+    for key, common in devices.ablation(dev).items():
         val_specs.append((key, common, {}, stops, False))
+    # the best configuration of each device (its own calibration on that device)
+    for key, (_, common, vonly) in NONIDEAL.items():
+        val_specs.append((f"{key}_best", {**common, **BEST_CONFIG, **NONIDEAL_BEST[key]}, vonly,
+                          stops, False))
+    val_specs.append(("paper_device_best", {**dev, **devices.BEST_CONFIG}, {}, stops, False))
     clean_specs = [(1.0, fe, 1.0, 0.15 if quick else None, False) for fe in BENCH_SENSING]
     log(f"reproduce: {len(bench_specs) + len(clean_specs)} bench runs, {len(val_specs)} Table IV "
         f"configurations{' (quick)' if quick else ''}")
@@ -311,6 +331,7 @@ def analyse(benches, clean, vals, quick) -> dict:
                                 "range_mm": [x * 1e3 for x in v["cal_range"]]} for k, v in vals.items()},
             "table_II_2Hz_over_0p5Hz": ii_fm, "windows": windows, "verdicts": verdicts,
             "nonideal": {k: t for k, (t, _, _) in NONIDEAL.items()},
+            "best_per_device": _best_ratios(table_iv),
             "paper_device": {"values": devices.read_device(), "rows": devices.ABLATION_TITLES,
                              "verdicts": {k: devices.paper_criteria(table_iv[k], paper_iv)
                                           for k in devices.ABLATION_TITLES if k in table_iv}},
@@ -387,6 +408,20 @@ def _verdicts(spread_fe, spread_fm, rs_err, rs_mean, rs_loop, rl_err, c_full_vs_
 TITLES = {n: EXPERIMENTS[n].title for n in EXPERIMENTS}
 
 
+def _best_ratios(table_iv):
+    """Per device with a best configuration: best / paper configuration per run (peak, RMS)
+    and whether the best is not worse on any run."""
+    out = {}
+    for key in [*NONIDEAL, "paper_device"]:
+        best, paper = table_iv.get(f"{key}_best"), table_iv.get(key)
+        if best is None or paper is None:
+            continue
+        ratios = {n: (abs(best[n]["peak"]) / abs(paper[n]["peak"]), best[n]["rms"] / paper[n]["rms"])
+                  for n in VALIDATION}
+        out[key] = {"ratios": ratios, "not_worse": all(max(r) <= 1.0 for r in ratios.values())}
+    return out
+
+
 def _fmt_row(vals, fmt="{:.2f}"):
     return " | ".join(fmt.format(v) for v in vals)
 
@@ -437,6 +472,15 @@ def _paper_device_section(rep):
             cells.append(f"RMS {v['rms_ratio']:.2f}x, peak {v['peak_ratio']:.2f}x, "
                          f"p/R {v['peak_over_rms']:.2f}: **{'yes' if v['ok'] else 'no'}**")
         L.append(f"| {pd['rows'][key]} | " + " | ".join(cells) + " |")
+    L += ["", "### The best configuration of each device", "",
+          "Best / paper configuration per run (peak, RMS), each calibrated on its device's "
+          "calibration run; the target: not worse on any run (on the paper device: both at most "
+          "0.5).", "", "| device | " + " | ".join(TITLES[n] for n in VALIDATION) + " | not worse |",
+          "|---|" + "---|" * (len(VALIDATION) + 1)]
+    for key, b in rep["best_per_device"].items():
+        title = rep["nonideal"].get(key, "the paper device")
+        L.append(f"| {title} | " + " | ".join(f"{p:.2f}, {r:.2f}" for p, r in b["ratios"].values())
+                 + f" | {'yes' if b['not_worse'] else 'no'} |")
     return L + [""]
 
 
@@ -475,6 +519,8 @@ def render_markdown(rep) -> str:
     names = {"default": "simulation (default noise)", "noise_free": "simulation, no measurement noise"}
     names.update({k: f"+ {t}" for k, t in rep["nonideal"].items()})
     names.update(rep["paper_device"]["rows"])
+    names.update({f"{k}_best": f"best configuration of that device: {t}" for k, t in rep["nonideal"].items()})
+    names["paper_device_best"] = "best configuration of the paper device (ssp/PaperDeviceBest.ssv)"
     for key, rows in rep["table_IV"].items():
         L.append(f"| {names.get(key, key)} | " + " | ".join(
             "{:.2f} / {:.2f} / {:.2f} ({:.1f})".format(rows[n]["mean"], rows[n]["rms"], abs(rows[n]["peak"]),

@@ -32,7 +32,9 @@ def add_parser(sub):
                    help="the system (default: the project's ssp/DEASelfSensing.ssp)")
     r.add_argument("--stop-time", type=float)
     r.add_argument("--step-size", type=float)
-    r.add_argument("--parameter-set", help=".ssv with component.variable names, applied on top")
+    r.add_argument("--parameter-set", action="append", metavar="SSV",
+                   help=".ssv with component.variable names, applied on top; repeatable, applied "
+                        "in order (e.g. ssp/PaperDevice.ssv, then ssp/PaperDeviceCalibration.ssv)")
     r.add_argument("--set", action="append", metavar="COMP.VAR=VALUE", help="override one parameter")
     r.add_argument("--master", choices=MASTERS, default="runner",
                    help="runner: this project's Jacobi master over FMI (default); stock: "
@@ -103,8 +105,7 @@ def checked_request(args):
     ssp = check_ssp(args.ssp if args.ssp else proj.ssp("DEASelfSensing"), proj.ssp_dir)
     structure = sspfile.read_ssp(ssp)
     values = {}
-    if args.parameter_set:
-        pset = Path(args.parameter_set)
+    for pset in map(Path, args.parameter_set or ()):
         if not pset.is_file():
             raise UsageError(f"--parameter-set {pset} does not exist")
         values.update(check_overrides(structure, sspfile.read_ssv(pset), source=str(pset)))

@@ -50,7 +50,19 @@ CLOSED_LOOP = {
     )
 }
 
-#: Every packed system by name (what :mod:`deasense.cosim.packaging` packs).
+#: Systems around the one-FMU self-sensing actuator (its own base SSD).  The calibration's
+#: estimator.* parameters go to the component whose FMU holds the estimator
+#: (:func:`deasense.cosim.packaging.compose_ssd`).  Not in :data:`SYSTEMS`: what iterates over
+#: those expects the three-FMU components (plant, amplifier, estimator).
+ACTUATOR = {
+    e.name: e for e in (
+        Experiment("ActuatorWithLoad", "Self-sensing actuator against a spring load with a load step",
+                   "docs/studies/actuator_load.md", 10.0, True, None, ssd="ActuatorWithLoad"),
+    )
+}
+
+#: The systems of the three-FMU self-sensing chain by name (packed by
+#: :mod:`deasense.cosim.packaging`, with :data:`ACTUATOR`).
 SYSTEMS = {**EXPERIMENTS, **CLOSED_LOOP}
 
 #: The experiment packed as the default system ssp/DEASelfSensing.ssp.

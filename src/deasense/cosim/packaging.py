@@ -18,7 +18,7 @@ from ..files import atomic_path, atomic_write
 from . import project as projects
 from ..fmu.table import BY_NAME
 from . import ssp as sspfile
-from .experiments import CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS, Experiment
+from .experiments import ACTUATOR, CLOSED_LOOP, DEFAULT, EXPERIMENTS, SYSTEMS
 from .ssp import _q
 
 DEFAULT_SSP = "DEASelfSensing"
@@ -28,14 +28,6 @@ SHIPPED_SETS = {"best.ssv": "Best.ssv", "paper_device.ssv": "PaperDevice.ssv",
                 "paper_device_calibration.ssv": "PaperDeviceCalibration.ssv",
                 "paper_device_best.ssv": "PaperDeviceBest.ssv"}
 
-#: Systems around the one-FMU self-sensing actuator (its own base SSD).  The calibration's
-#: estimator.* parameters go to the component whose FMU holds the estimator (compose_ssd).
-ACTUATOR = {
-    e.name: e for e in (
-        Experiment("ActuatorWithLoad", "Self-sensing actuator against a spring load with a load step",
-                   "docs/studies/actuator_load.md", 10.0, True, None, ssd="ActuatorWithLoad"),
-    )
-}
 _SYSTEMS = {**SYSTEMS, **ACTUATOR}
 
 

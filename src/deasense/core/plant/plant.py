@@ -86,8 +86,13 @@ Non-idealities of the real device (all off by default; their effect on Table IV 
 ``deasense reproduce``): ``c_voltage`` voltage-dependent thinning at a fixed stroke
 (C x (1 + c_voltage v_C^2), with v_C of the previous point); ``c_visco`` C following the
 film's viscoelastic state (C0 (s + c_visco (e - e_v)): a branch-dependent C-d map);
-``eps_shift`` / ``eps_drift`` permittivity changed for the run / drifting during it.  The
-current channel's phase lag is the amplifier's ``i_lag_tau``.
+``eps_shift`` / ``eps_drift`` permittivity changed for the run / drifting during it;
+``drift_c0`` / ``drift_cs`` the session drift of the C-stroke map, C = C0 (s (1 + drift_c0 g) +
+drift_cs g (s - 1)) with g = 1 - exp(-t_s / drift_tau) on the session clock t_s =
+session_start + t - t0 (each experiment binds its session_start: the validation runs come
+minutes after the calibration run), F_el with the same factor.  The current channel's phase
+lag is the amplifier's ``i_lag_tau``.  ``ssp/PaperDevice.ssv`` combines them into the paper's
+device (docs/guide/paper_device.md).
 
 Why these figures (measured with the whole self-sensing chain, docs/ARCHITECTURE.md): the
 paper maps C_hat to d by a cubic.  d = w sqrt(C/C0 - 1) is a square root with a vertical
