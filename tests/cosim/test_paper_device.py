@@ -81,3 +81,11 @@ def test_table_command_on_the_paper_device(built, tmp_path, capsys):
     assert "running the calibration experiment" not in out
     text = (tmp_path / "table_paper_device" / "table_iv.txt").read_text()
     assert "Sinewave at 0.5 Hz" in text and "PaperDeviceCalibration.ssv" in text
+
+
+def test_write_calibration_writes_a_parameter_set_with_its_fingerprint(built, tmp_path):
+    from deasense.cosim import ssp as sspfile
+    path, values = device.write_calibration("paper", path=tmp_path / "cal.ssv")
+    text = path.read_text()
+    assert f"fingerprint: {device.fingerprint('paper')}" in text
+    assert dict(sspfile.read_ssv(path)) == values == device.read_calibration("paper")
