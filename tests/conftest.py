@@ -1,6 +1,7 @@
 """Shared fixtures: the built FMUs and SSPs (built once per session if missing or stale)."""
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from deasense.fmu.table import FMUS  # noqa: E402
 
 FMU_NAMES = tuple(spec.name for spec in FMUS)
+
+# A suite started as a background job of a non-interactive shell (`cmd &`, nohup) inherits
+# SIGINT ignored, and so would every run it starts: the signal tests check what a user at a
+# terminal gets, so the suite takes Python's own SIGINT handler back (its children then start
+# with the default disposition).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _stale() -> bool:
