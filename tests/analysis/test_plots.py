@@ -32,7 +32,7 @@ def synthetic(duration=2.0, h=5e-5, transient=5.7e-3, seed=0):
 
 
 def test_figures_are_built_without_pyplot_and_leave_the_backend_alone(tmp_path):
-    """Issue 11: matplotlib.use("Agg") at call time switched a notebook user's backend."""
+    """matplotlib.use("Agg") at call time switched a notebook user's backend."""
     code = f"""
 import sys, matplotlib
 matplotlib.use("svg")

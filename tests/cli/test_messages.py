@@ -91,7 +91,7 @@ def test_a_parameter_set_file_is_checked_like_set(built, tmp_path, capsys):
 
 
 def test_set_values_take_the_declared_type():
-    """Issue 11: no int/float guessing; the cores' Param declarations decide."""
+    """No int/float guessing; the cores' Param declarations decide."""
     structure = read_ssp_of("Sweep0to2Hz")
     out = check_overrides(structure, {"amplifier.seed": "7", "amplifier.waveform": "2.0",
                                       "estimator.mu": "1", "plant.k_lbs": "24"})

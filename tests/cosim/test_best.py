@@ -1,4 +1,4 @@
-"""Issue 16: the best configuration (ssp/Best.ssv) against the paper's, on noise seeds that
+"""The best configuration (ssp/Best.ssv) against the paper's, on noise seeds that
 nothing was tuned on.
 
 Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with its shipped

@@ -13,7 +13,7 @@ H = 50e-6
 
 
 def test_plant_fmu_current_matches_solve_ivp(built):
-    """Issue 3: the FMU at the 50 us communication step against a solve_ivp (rtol 1e-10)
+    """The FMU at the 50 us communication step against a solve_ivp (rtol 1e-10)
     integration of the same equations: 0.1 s of 300 V + 100 V at 1 kHz, membrane moving."""
     from deasense.core.plant.plant import DEAPlantCore
     core = DEAPlantCore()
