@@ -10,7 +10,8 @@ that call too).
 
 The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of ssp/Best.ssv) is
 measured beside the paper's in the same process, interleaved, and the ratio best / paper is
-printed with its 3 us budget; ``--options`` also measures each of the options that
+printed with its 3 us budget, and so is the best configuration with the voltage matched to a
+5 us current-channel lag (``v_match_tau``, the lag device's best); ``--options`` also measures each of the options that
 configuration is made of alone on top of the paper's configuration.
 
 ``--against REV`` also measures the estimator core of git revision REV (e.g. ``main``,
@@ -91,6 +92,7 @@ OPTIONS = {
     "post_filter 3": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3),
     "post_filter 3 + kf_rest_rate 40": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
                                             kf_rest_rate=40.0, kf_motion=3.0, kf_motion_tau=5e-3),
+    "v_match_tau 5 us": dict(v_match_tau=5e-6),
     "model 5 + charge_fusion 1": dict(model=5, charge_fusion=1),
     "+ post_filter 3, cf_comb_lag 0.8 ms": dict(model=5, charge_fusion=1, post_filter=3,
                                               kf_lead=0.8e-3, cf_comb_lag=0.8e-3),
@@ -113,6 +115,8 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     i = [(I * complex(math.cos(k * w), math.sin(k * w))).imag for k in range(n)]
     t = [k * Ts for k in range(n)]
     configs = {"paper": {}, "best": best_parameters()}
+    # the lag device's best configuration: the best with the voltage matched to a 5 us lag
+    configs["best, channel matched"] = dict(configs["best"], v_match_tau=5e-6)
     if options:
         configs.update(OPTIONS)
     with tempfile.TemporaryDirectory() as tmp:
@@ -144,6 +148,10 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     us_best = us["this", "best"]
     print(report("best configuration (ssp/Best.ssv)", us_best, us_bare, BEST_BUDGET_US))
     print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
+    us_match = us["this", "best, channel matched"]
+    print(report("best, channel matched (v_match_tau 5 us)", us_match, us_bare, BEST_BUDGET_US))
+    print(f"  channel matched / paper configuration = {us_match / us_core:.3f} "
+          f"({us_match - us_core:+.3f} us/step; the matching {us_match - us_best:+.3f} us/step)")
     for name in OPTIONS if options else ():
         print(f"  option {name:36s}: {us['this', name]:.3f} us/step, / paper "
               f"{us['this', name] / us_core:.3f}")

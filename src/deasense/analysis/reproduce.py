@@ -51,12 +51,13 @@ NONIDEAL = {
 #: device's best configuration (:data:`deasense.analysis.best.CONFIG`), each calibrated on that
 #: device's calibration run.  The physics map of the cone does not fit a thinning, drifting or
 #: viscoelastic C (the cubic does); the Kalman lead over-compensates a C that leads the stroke;
-#: a current-channel lag enters the charge fusion's C = q / (v - Rs i) as a resistance error.
+#: a lagging current channel is matched by the same low-pass on the voltage (``v_match_tau``, the
+#: current sensor's 5 us time constant), after which the ideal device's best holds unchanged.
 NONIDEAL_BEST = {
     "thinning": {"estimator.calib_map": 0},
     "visco_C": {"estimator.calib_map": 0, "estimator.kf_lead": 0.0},
     "drift": {"estimator.calib_map": 0},
-    "phase_lag": {"estimator.calib_map": 0, "estimator.charge_fusion": 0, "estimator.kf_lead": 0.0004},
+    "phase_lag": {"estimator.v_match_tau": 5e-6},
 }
 
 

@@ -48,6 +48,7 @@ from ..errors import ParameterError, StepError
 from ..params import CoreBase, Signal, resolve
 from .calibration import stroke
 from .capacitor import capacitor_kernel
+from .channel_match import channel_match
 from .charge import charge_fusion
 from .full_model import full_model_kernel
 from .models import N_PARAMS
@@ -128,6 +129,10 @@ class SelfSensingEstimatorCore(CoreBase):
             # the charge path, the kernel's C_hat its anchor
             self.step, self._get, self._put = charge_fusion(
                 self, p, (self.step, self._get, self._put), self.M)
+        if p["v_match_tau"] > 0.0:
+            # outermost: every path reads the matched voltage
+            self.step, self._get, self._put = channel_match(
+                self, p, (self.step, self._get, self._put))
 
     @property
     def time(self) -> float:

@@ -45,6 +45,11 @@ PARAMETERS = (
           "voltage: the injection's amplitude and phase are stationary, so this removes the "
           "voltage channel's noise; 0 uses the measured voltage (the paper).  Experimental: no "
           "shipped configuration uses it (the charge fusion refuses it)", 0.0, 10.0),
+    Param("v_match_tau", 0.0, "s", "channel matching: the voltage samples are low-passed "
+          "with this time constant (first-order, exact for a voltage linear between samples) "
+          "before the estimator reads them, to match a current channel that lags by the same "
+          "first-order low-pass (the current sensor's time constant; the amplifier's "
+          "i_lag_tau); 0 uses the measured voltage (the paper)", 0.0, 1e-3),
     Param("kf_rate", 241.0, "1/s", "post_filter 3: the Kalman filter's motion model: the "
           "random acceleration of C has the spectral density kf_rate^3 times the variance of the "
           "comb output it filters (only that ratio sets the gains; larger follows faster, "
