@@ -8,11 +8,15 @@ The inputs are precomputed lists so the figure is the estimator's own cost
 plus the unavoidable per-sample call from a Python loop (the FMU adapter pays
 that call too).
 
-The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of ssp/Best.ssv) is
-measured beside the paper's in the same process, interleaved, and the ratio best / paper is
-printed with its 3 us budget, and so is the best configuration with the voltage matched to a
-5 us current-channel lag (``v_match_tau``, the lag device's best); ``--options`` also measures each of the options that
-configuration is made of alone on top of the paper's configuration.
+The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of
+ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the ratio
+best / paper is printed with its 3 us budget.  The mechanisms added for the non-ideal devices,
+the channel matching (``v_match_tau`` 5 us, on the best configuration: the lag device's best)
+and the viscoelastic-aware map (on the paper device's best, ``ssp/PaperDeviceBest.ssv``), are
+measured against the same configurations without them, their sum against the 3 us they may
+cost together.  ``--options``
+also measures each of the options those configurations are made of alone on top of the
+paper's configuration.
 
 ``--against REV`` also measures the estimator core of git revision REV (e.g. ``main``,
 extracted with ``git archive`` into a temporary folder and imported beside this one) on
@@ -45,10 +49,11 @@ CLOCK = time.process_time
 BEST_BUDGET_US = 3.0
 
 
-def best_parameters():
-    """Estimator keyword arguments of the shipped best configuration (src/deasense/data/ssp/best.ssv)."""
+def best_parameters(name: str = "best.ssv"):
+    """Estimator keyword arguments of a shipped configuration (src/deasense/data/ssp/<name>:
+    best.ssv, paper_device_best.ssv)."""
     from xml.etree import ElementTree as ET
-    path = os.path.join(HERE, "..", "src", "deasense", "data", "ssp", "best.ssv")
+    path = os.path.join(HERE, "..", "src", "deasense", "data", "ssp", name)
     ns = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
     out = {}
     for par in ET.parse(path).getroot().iter(f"{ns}Parameter"):
@@ -93,6 +98,7 @@ OPTIONS = {
     "post_filter 3 + kf_rest_rate 40": dict(post_filter=3, kf_rate=241.0, kf_lead=0.8e-3,
                                             kf_rest_rate=40.0, kf_motion=3.0, kf_motion_tau=5e-3),
     "v_match_tau 5 us": dict(v_match_tau=5e-6),
+    "visco_tau 56 ms, visco_k -0.044": dict(visco_tau=0.0558, visco_k=-0.044),
     "model 5 + charge_fusion 1": dict(model=5, charge_fusion=1),
     "+ post_filter 3, cf_comb_lag 0.8 ms": dict(model=5, charge_fusion=1, post_filter=3,
                                               kf_lead=0.8e-3, cf_comb_lag=0.8e-3),
@@ -117,6 +123,10 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     configs = {"paper": {}, "best": best_parameters()}
     # the lag device's best configuration: the best with the voltage matched to a 5 us lag
     configs["best, channel matched"] = dict(configs["best"], v_match_tau=5e-6)
+    # the paper device's best: the cubic and the viscoelastic-aware map, and without the map
+    configs["paper device best"] = best_parameters("paper_device_best.ssv")
+    configs["paper device best without the map"] = {
+        k: v for k, v in configs["paper device best"].items() if not k.startswith("visco_")}
     if options:
         configs.update(OPTIONS)
     with tempfile.TemporaryDirectory() as tmp:
@@ -148,10 +158,18 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     us_best = us["this", "best"]
     print(report("best configuration (ssp/Best.ssv)", us_best, us_bare, BEST_BUDGET_US))
     print(f"  best / paper configuration = {us_best / us_core:.3f} ({us_best - us_core:+.3f} us/step)")
+    # the mechanisms added for the non-ideal devices: their cost on top of the configuration
+    # without them, against the 3 us they may cost together
     us_match = us["this", "best, channel matched"]
-    print(report("best, channel matched (v_match_tau 5 us)", us_match, us_bare, BEST_BUDGET_US))
-    print(f"  channel matched / paper configuration = {us_match / us_core:.3f} "
-          f"({us_match - us_core:+.3f} us/step; the matching {us_match - us_best:+.3f} us/step)")
+    us_dev = us["this", "paper device best"]
+    us_nomap = us["this", "paper device best without the map"]
+    added = (us_match - us_best) + (us_dev - us_nomap)
+    print(f"paper device best (ssp/PaperDeviceBest.ssv): {us_dev:.3f} us/step, / paper "
+          f"configuration {us_dev / us_core:.3f}")
+    print(f"  new mechanisms: channel matching {us_match - us_best:+.3f} us/step (on the best "
+          f"configuration), viscoelastic-aware map {us_dev - us_nomap:+.3f} us/step (on the paper "
+          f"device's best); together {added:+.3f} us/step, budget {BEST_BUDGET_US:g} us: "
+          f"{'within' if added <= BEST_BUDGET_US else 'ABOVE'}")
     for name in OPTIONS if options else ():
         print(f"  option {name:36s}: {us['this', name]:.3f} us/step, / paper "
               f"{us['this', name] / us_core:.3f}")

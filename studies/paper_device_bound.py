@@ -1,103 +1,116 @@
 """What stands between the best configuration and half the paper configuration's errors on
 the paper device (docs/guide/paper_device.md, "What is in reach").
 
-The best configuration on the paper device (:data:`deasense.analysis.device.BEST_CONFIG`) is
-run on the device and on the device without its session drift, as if a drift tracker were
-perfect.  On each, a viscoelastic-aware map is tried offline: the capacitance estimate is
-taken back to its static value by inverting a C that follows the film's Maxwell branch,
+The best configuration on the paper device (:data:`deasense.analysis.device.BEST_CONFIG`, with
+the viscoelastic-aware map) and the same without that map are run on the device, and on the
+device without its session drift, as if a drift tracker were perfect.  Each is calibrated on
+its device's calibration run (the map's visco_k and visco_tau identified there too); the
+reference of every ratio is the paper configuration on the whole paper device.  Shipped
+seeds (calibration 1, validation 2-5), the cores master, as ``deasense reproduce`` runs them.
 
-    C_s = (C_hat + k LP_tau(C_s)) / (1 + k),
+Then the re-fit against the mechanics, offline: the electrostatic force takes the map's slope
+change, so at slow samples the relation between v^2 and the capacitance the calibration saw,
+C_cal = (C_hat - beta) / alpha, is the one the calibration run traced (learned there per well,
+a polynomial of C in v^2).  (alpha, beta) are fitted per run over all its slow samples by
+nonlinear least squares, and the paper's cubic is applied to the corrected C.
 
-(LP_tau a first-order low-pass), with (k, tau) chosen on the calibration run alone as the
-pair whose refitted cubic leaves the smallest residual there, then the cubic refitted.  The
-paper configuration on the device is the reference of every ratio.  Shipped seeds
-(calibration 1, validation 2-5), the cores master.
-
-    python studies/paper_device_bound.py       # about 2 min on 2 cores
+    python studies/paper_device_bound.py       # about 3 min on 2 cores
 """
 from __future__ import annotations
 
-import itertools
 import multiprocessing as mp
 
 import numpy as np
-from scipy.signal import lfilter
+from scipy.optimize import least_squares
 
 from deasense.analysis import device
 from deasense.analysis.accuracy import SETTLE_TIME, self_sensing_error
-from deasense.analysis.best import calibration_map
-from deasense.analysis.calibration_fit import fit_calibration
+from deasense.analysis.calibration_fit import calibration_map, fit_calibration
 from deasense.cosim import project as projects
-from deasense.cosim.experiments import VALIDATION
 from deasense.cosim.system import run_system
-
-RUNS = ("Calibration", *VALIDATION)
-KS = (-0.06, -0.05, -0.04, -0.03, -0.02)
-TAUS = (0.02, 0.035, 0.05, 0.07, 0.1)
-TS = 50e-6
+from deasense.analysis.reproduce import validation_job
+from deasense.cosim.experiments import VALIDATION
 
 
-def record(job):
-    name, params = job
+def job(spec):
+    key, params = spec
+    r = validation_job(key, params, {}, {})
+    return key, r["rows"], r["fit"]
+
+
+#: slow samples: |dC_hat/dt| / C_hat below this [1/s] (5 ms average); the snap-throughs reach ~16
+SLOW = 0.3
+#: the wells: C_hat below BOTTOM or above TOP [F] (between them the membrane snaps through)
+BOTTOM, TOP = 1.30e-10, 1.38e-10
+
+
+def record(name):
+    params = {**device.read_device(), **device.BEST_CONFIG}
     r = run_system(projects.current().ssp(name), parameters=params,
-                   record=["plant.d", "estimator.C_hat"])
-    return r.time, r["plant.d"], r["estimator.C_hat"]
+                   record=["plant.d", "estimator.C_hat", "amplifier.v_meas"])
+    return name, (r.time, r["plant.d"], r["estimator.C_hat"], r["amplifier.v_meas"])
 
 
-def static_c(c, k, tau):
-    """C_s of the module docstring, vectorised: LP_tau(C_s) is a first-order low-pass of C_hat
-    with the coefficient a / (1 + k), a = T_s / tau."""
-    if k == 0.0:
-        return c
-    a = TS / tau / (1.0 + k)
-    lp = lfilter([a], [1.0, a - 1.0], c, zi=[(1.0 - a) * c[0]])[0]
-    prev = np.concatenate(([c[0]], lp[:-1]))
-    return (c + k * prev) / (1.0 + k)
+def slow(t, c):
+    w = 100
+    cs = np.convolve(c, np.ones(w) / w, mode="same")
+    return (t >= t[0] + SETTLE_TIME) & (np.abs(np.gradient(cs, t) / cs) < SLOW)
 
 
-def fit(cal, k, tau):
-    t, d, c = cal
+def mechanics_refit():
+    with mp.Pool(2) as pool:
+        runs = dict(pool.map(record, ["Calibration", *VALIDATION]))
+    t, d, c, v = runs["Calibration"]
     keep = t >= t[0] + SETTLE_TIME
-    cs = static_c(c, k, tau)
-    m = calibration_map(fit_calibration(cs[keep], d[keep]))
-    return m, float(np.sqrt(np.mean((m(cs[keep]) - d[keep]) ** 2)))
+    cmap = calibration_map(fit_calibration(c[keep], d[keep]))
+    q = slow(t, c)
+    wells = {}
+    for name, sel in (("bottom", c < BOTTOM), ("top", c > TOP)):
+        wells[name] = np.polyfit(c[q & sel] * 1e10, v[q & sel] ** 2 / 1e6, 4)
 
+    def v2(cc):
+        return np.where(cc < BOTTOM, np.polyval(wells["bottom"], cc * 1e10),
+                        np.polyval(wells["top"], cc * 1e10))
 
-def figures(runs, k=0.0, tau=1.0):
-    m, _ = fit(runs["Calibration"], k, tau)
-    out = {}
+    print("\nre-fit against the mechanics (offline, whole runs): mean / RMS / peak % of the stroke")
     for name in VALIDATION:
-        t, d, c = runs[name]
-        err, _, _ = self_sensing_error(t, d, m(static_c(c, k, tau)), SETTLE_TIME)
-        out[name] = (float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err))))
-    return out
-
-
-def identified(runs):
-    """(k, tau) of the smallest calibration residual, on the calibration run only."""
-    return min(itertools.product(KS, TAUS), key=lambda kt: fit(runs["Calibration"], *kt)[1])
+        t, d, c, v = runs[name]
+        q = slow(t, c) & ((c < 0.99 * BOTTOM) | (c > 1.01 * TOP))
+        sol = least_squares(lambda p: p[0] * v[q] ** 2 / 1e6 - v2((c[q] - p[1] * 1e-10) / p[0]),
+                            [1.0, 0.0])
+        alpha, beta = sol.x
+        fig = []
+        for dh in (cmap(c), cmap((c - beta * 1e-10) / alpha)):
+            e, _, _ = self_sensing_error(t, d, dh, SETTLE_TIME)
+            fig.append(f"{e.mean():5.2f} / {np.sqrt(np.mean(e ** 2)):.2f} / {np.max(np.abs(e)):.2f}")
+        print(f"  {name:13s} alpha {alpha:.4f}, beta {beta * 100:+.2f} pF: {fig[0]}  ->  {fig[1]}")
 
 
 def main():
     dev = device.read_device()
     nodrift = {k: v for k, v in dev.items() if not k.startswith("plant.drift")}
-    sets = {"paper": {**dev}, "best": {**dev, **device.BEST_CONFIG},
-            "best, no drift": {**nodrift, **device.BEST_CONFIG}}
-    jobs = [(name, params) for params in sets.values() for name in RUNS]
+    best = device.BEST_CONFIG
+    plain = {k: v for k, v in best.items() if k != "estimator.visco_tau"}
+    specs = [("paper", dev), ("best", {**dev, **best}),
+             ("best without the viscoelastic-aware map", {**dev, **plain}),
+             ("no drift: best", {**nodrift, **best}),
+             ("no drift: best without the viscoelastic-aware map", {**nodrift, **plain})]
     with mp.Pool(2) as pool:
-        rec = pool.map(record, jobs)
-    runs = {key: dict(zip(RUNS, rec[i * len(RUNS):(i + 1) * len(RUNS)]))
-            for i, key in enumerate(sets)}
-    ref = figures(runs["paper"])
+        res = {k: (rows, fit) for k, rows, fit in pool.map(job, specs)}
+    ref = res["paper"][0]
     print("best / paper configuration on the paper device, per run: peak, RMS")
-    print(f"{'':34s}" + "".join(f"{n:>14s}" for n in VALIDATION))
-    for key in ("best", "best, no drift"):
-        kt = identified(runs[key])
-        print(f"{key}: the calibration run identifies k = {kt[0]}, tau = {kt[1]} s")
-        for label, args in ((key, ()), (f"{key}, viscoelastic map", kt)):
-            f = figures(runs[key], *args)
-            print(f"{label:34s}" + "".join(
-                f"{f[n][1] / ref[n][1]:8.2f}, {f[n][0] / ref[n][0]:4.2f}" for n in VALIDATION))
+    print(f"{'':52s}" + "".join(f"{n:>14s}" for n in VALIDATION))
+    for key, (rows, fit) in res.items():
+        if key == "paper":
+            continue
+        print(f"{key:52s}" + "".join(
+            f"{abs(rows[n]['peak']) / abs(ref[n]['peak']):8.2f}, {rows[n]['rms'] / ref[n]['rms']:4.2f}"
+            for n in VALIDATION))
+        if "visco_k" in fit:
+            print(f"{'':4s}identified on the calibration run: visco_k = {fit['visco_k']}, "
+                  f"visco_tau = {fit['visco_tau']} s")
+    mechanics_refit()
+
 
 if __name__ == "__main__":
     main()

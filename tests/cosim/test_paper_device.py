@@ -3,9 +3,13 @@ Table IV there, on noise seeds nothing was tuned on.
 
 The device was tuned on the shipped seeds (calibration 1, validation 2-5) and spot-checked on
 101-105, 201-205 and 301-305; this test uses 401-405 and 501-505 (the calibration run first,
-then the four validation runs in Table IV order).  Every calibration is refitted here on the
-device's own calibration run with the test's seed, not read from the shipped file.
+then the four validation runs in Table IV order), and 401-405 for the best configuration.
+Every calibration is refitted here on the device's own calibration run with the test's seed,
+not read from the shipped file.
 """
+import functools
+from pathlib import Path
+
 import pytest
 
 from deasense.analysis import device
@@ -57,15 +61,27 @@ def test_shipped_device_calibrations_are_current_and_refit_to_the_same_values(bu
     assert (built["ssp"] / name).read_bytes() == (device.projects.SOURCES / device.FILES[config]).read_bytes()
 
 
-@pytest.mark.parametrize("seeds", SEEDS, ids=lambda s: f"seeds{s[0]}")
-def test_paper_configuration_reproduces_table_iv_on_the_paper_device(built, seeds):
+@functools.lru_cache(maxsize=None)      # the paper configuration's rows serve two tests
+def _table(ssp_dir, seeds, config="paper", drift=True):
+    """Table IV rows on the paper device (``drift`` False: without its session drift) with
+    ``config`` calibrated there on the calibration run with the first seed."""
     dev = device.read_device()
-    calib, _ = fit_calibration_for({**dev, "amplifier.seed": seeds[0]}, built["ssp"] / "Calibration.ssp")
+    if not drift:
+        dev = {k: v for k, v in dev.items() if not k.startswith("plant.drift")}
+    params = {**dev, **device.config_of(config)}
+    calib, _ = fit_calibration_for({**params, "amplifier.seed": seeds[0]},
+                                   Path(ssp_dir) / "Calibration.ssp")
     rows = {}
     for name, seed in zip(VALIDATION, seeds[1:]):
-        e = error_figures(run_system(built["ssp"] / f"{name}.ssp",
-                                     parameters={**dev, **calib, "amplifier.seed": seed}))
+        e = error_figures(run_system(Path(ssp_dir) / f"{name}.ssp",
+                                     parameters={**params, **calib, "amplifier.seed": seed}))
         rows[name] = {"mean": e.mean, "rms": e.rms, "peak": e.peak}
+    return rows
+
+
+@pytest.mark.parametrize("seeds", SEEDS, ids=lambda s: f"seeds{s[0]}")
+def test_paper_configuration_reproduces_table_iv_on_the_paper_device(built, seeds):
+    rows = _table(str(built["ssp"]), seeds)
     verdict = device.paper_criteria(rows, {n: EXPERIMENTS[n].paper_errors for n in VALIDATION})
     assert all(v["ok"] for v in verdict.values()), verdict
 
@@ -89,3 +105,20 @@ def test_write_calibration_writes_a_parameter_set_with_its_fingerprint(built, tm
     text = path.read_text()
     assert f"fingerprint: {device.fingerprint('paper')}" in text
     assert dict(sspfile.read_ssv(path)) == values == device.read_calibration("paper")
+
+
+def test_best_configuration_on_the_paper_device(built):
+    """PaperDeviceBest's configuration, calibrated here, against the paper configuration on the
+    test's first seed set (nothing was tuned on it): not worse on any run, in peak and RMS.
+    On the device without its session drift (a perfect drift tracker) it reaches the target
+    of half the paper configuration's errors on every run; the drift is what is left."""
+    seeds = SEEDS[0]
+    paper = _table(str(built["ssp"]), seeds)
+    best = _table(str(built["ssp"]), seeds, "best")
+    nodrift = _table(str(built["ssp"]), seeds, "best", drift=False)
+    ratio = lambda rows, n: (abs(rows[n]["peak"]) / abs(paper[n]["peak"]),   # noqa: E731
+                             rows[n]["rms"] / paper[n]["rms"])
+    on_device = {n: ratio(best, n) for n in VALIDATION}
+    assert all(max(r) <= 1.0 for r in on_device.values()), on_device
+    without_drift = {n: ratio(nodrift, n) for n in VALIDATION}
+    assert all(max(r) <= 0.5 for r in without_drift.values()), without_drift

@@ -38,7 +38,7 @@ from ..cosim.sweep import run_point
 from ..cosim.system import run_system
 from .accuracy import SETTLE_TIME
 from .calibration import calibration_fingerprint
-from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
+from .calibration_fit import calibration_map, fit_map
 
 #: The best configuration (the best configuration study has the comparison behind it): the paper's Table I
 #: regression form (mu 0.7, prefilter 250 us, comb M = 20), with
@@ -85,6 +85,8 @@ CONFIG = {
 
 #: The parameters a calibration fit writes.
 CALIBRATION_KEYS = ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")
+#: and, for a configuration with the viscoelastic-aware map (``estimator.visco_tau`` > 0), these
+VISCO_KEYS = ("visco_k", "visco_tau")
 
 
 #: the file name of the best configuration among the sources
@@ -104,13 +106,19 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     else:
         result = run_ssp(calibration_ssp, parameters=params, stop_time=stop_time)
     keep = result.time >= result.time[0] + SETTLE_TIME
-    c_hat, d = result["estimator.C_hat"][keep], result["plant.d"][keep]
-    cmap = int(config.get("estimator.calib_map", 0))
-    fit = fit_physics_map(c_hat, d) if cmap == 1 else fit_calibration(c_hat, d)
-    resid = calibration_map(fit)(c_hat) - d
-    summary = {"samples": int(c_hat.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
+    visco = float(config.get("estimator.visco_tau", 0.0)) > 0.0
+    T_s = float(config.get("estimator.T_s", 50e-6))
+    if visco and not np.allclose(np.diff(result.time[:3]), T_s, rtol=1e-6, atol=0.0):
+        raise ValueError("the viscoelastic-aware map is identified on every sample of the "
+                         f"calibration run; it was recorded every {result.time[1] - result.time[0]!r} s")
+    fit, c_map = fit_map(result["estimator.C_hat"], result["plant.d"], keep,
+                         int(config.get("estimator.calib_map", 0)), visco, T_s)
+    d = result["plant.d"][keep]
+    resid = calibration_map(fit)(c_map[keep]) - d
+    summary = {"samples": int(d.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
                "max_um": float(np.max(np.abs(resid)) * 1e6)}
-    return {f"estimator.{k}": float(fit[k]) for k in CALIBRATION_KEYS}, summary
+    keys = CALIBRATION_KEYS + (VISCO_KEYS if visco else ())
+    return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
 
 
 def config_digest(config: dict = CONFIG) -> str:

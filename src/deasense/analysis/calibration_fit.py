@@ -94,3 +94,82 @@ def calibration_map(fit: dict):
             x = np.sqrt(np.maximum(x, 0.0))
         return a[0] + x * (a[1] + x * (a[2] + x * a[3]))
     return f
+
+
+#: the grid of visco_k on which the viscoelastic-aware map's identification starts
+VISCO_KS = tuple(round(0.01 * j, 2) for j in range(-12, 13) if j)
+#: and of visco_tau [s]
+VISCO_TAUS = (0.01, 0.014, 0.02, 0.028, 0.04, 0.057, 0.08, 0.113, 0.16, 0.226, 0.32)
+
+
+def static_capacitance(C_hat, k: float, tau: float, T_s: float) -> np.ndarray:
+    """The static capacitance C_s of the viscoelastic-aware map
+    (:mod:`deasense.core.estimator.viscoelastic_map`) for a whole run of C_hat samples, one per
+    sampling period T_s from the run's start: the estimator's recursion, vectorised (for the
+    first ``WARM_TIME`` C_s = C_hat)."""
+    from scipy.signal import lfilter
+
+    from ..core.estimator.viscoelastic_map import warm_samples
+    c = np.asarray(C_hat, dtype=float).ravel()
+    x = c.copy()
+    n0 = min(warm_samples(T_s), c.size)
+    if c.size > n0 and k != 0.0:
+        # LP_j = (1 - b) LP_{j-1} + b C_hat_j with b = (T_s / tau) / (1 + k), LP = C_hat at n0 - 1
+        b = T_s / tau / (1.0 + k)
+        lp = lfilter([b], [1.0, b - 1.0], c[n0:], zi=[(1.0 - b) * c[n0 - 1]])[0]
+        prev = np.concatenate(([c[n0 - 1]], lp[:-1]))
+        x[n0:] = (c[n0:] + k * prev) / (1.0 + k)
+    return x
+
+
+def fit_viscoelastic_map(C_hat, d, keep, T_s: float) -> tuple[float, float]:
+    """(visco_k, visco_tau) identified on a calibration run: the pair whose cubic, refitted on
+    the static capacitance, leaves the smallest squared residual on the samples ``keep``.
+
+    ``C_hat``, ``d``: the whole run, one sample per T_s from its start (the recursion needs
+    the history); a grid (:data:`VISCO_KS` x :data:`VISCO_TAUS`), then a Nelder-Mead search in
+    (k, log tau) from its best point, rounded to 1e-4 and 0.1 ms.
+    """
+    from scipy.optimize import minimize
+    C = np.asarray(C_hat, dtype=float).ravel()
+    dd = np.asarray(d, dtype=float).ravel()
+    if C.shape != dd.shape:
+        raise ParameterError(f"C_hat has {C.size} samples but d has {dd.size}")
+
+    def cost(k, tau):
+        cs = static_capacitance(C, k, tau, T_s)[keep]
+        f = calibration_map(fit_calibration(cs, dd[keep]))
+        return float(np.sum((f(cs) - dd[keep]) ** 2))
+
+    _, k0, tau0 = min((cost(k, tau), k, tau) for k in VISCO_KS for tau in VISCO_TAUS)
+    lo, hi = min(VISCO_KS), max(VISCO_KS)
+    res = minimize(lambda z: cost(float(np.clip(z[0], lo, hi)), float(np.exp(z[1]))),
+                   [k0, np.log(tau0)], method="Nelder-Mead",
+                   options={"xatol": 1e-4, "fatol": 0.0, "maxiter": 60,
+                            "initial_simplex": [[k0, np.log(tau0)], [k0 + 0.005, np.log(tau0)],
+                                                [k0, np.log(tau0) + 0.2]]})
+    # rounded (1e-4, 0.1 ms: far below what the residual resolves) so that the shipped values
+    # do not depend on the last bits of the machine's arithmetic
+    k, tau = round(float(np.clip(res.x[0], lo, hi)), 4), round(float(np.exp(res.x[1])), 4)
+    return (k, tau) if cost(k, tau) <= cost(k0, tau0) else (k0, tau0)
+
+
+def fit_map(C_hat, d, keep, calib_map: int = 0, viscoelastic: bool = False,
+            T_s: float = 50e-6) -> tuple[dict, np.ndarray]:
+    """The calibration of one configuration on its calibration run: the map ``calib_map``
+    selects (the cubic, or the physics map), with ``viscoelastic`` of the static capacitance
+    and (visco_k, visco_tau) identified first (:func:`fit_viscoelastic_map`).
+
+    ``C_hat``, ``d``: the whole run; ``keep``: the samples fitted.  Returns (the estimator
+    parameters, the capacitance the map reads: C_hat, or C_s for the whole run).
+    """
+    C = np.asarray(C_hat, dtype=float).ravel()
+    dd = np.asarray(d, dtype=float).ravel()
+    extra = {}
+    if viscoelastic:
+        k, tau = fit_viscoelastic_map(C, dd, keep, T_s)
+        C = static_capacitance(C, k, tau, T_s)
+        extra = {"visco_k": k, "visco_tau": tau}
+    fit = fit_physics_map(C[keep], dd[keep]) if calib_map == 1 else fit_calibration(C[keep], dd[keep])
+    fit.update(extra)
+    return fit, C

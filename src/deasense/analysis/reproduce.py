@@ -49,13 +49,15 @@ NONIDEAL = {
 
 #: The best configuration of each single non-ideality's device: options on top of the ideal
 #: device's best configuration (:data:`deasense.analysis.best.CONFIG`), each calibrated on that
-#: device's calibration run.  The physics map of the cone does not fit a thinning, drifting or
-#: viscoelastic C (the cubic does); the Kalman lead over-compensates a C that leads the stroke;
-#: a lagging current channel is matched by the same low-pass on the voltage (``v_match_tau``, the
-#: current sensor's 5 us time constant), after which the ideal device's best holds unchanged.
+#: device's calibration run.  The physics map of the cone does not fit a thinning or drifting
+#: C (the cubic does); a C that relaxes with the film is read through the viscoelastic-aware
+#: map (``visco_tau`` > 0 turns it on; the calibration identifies visco_k and visco_tau); a
+#: lagging current channel is matched by the same low-pass on the voltage (``v_match_tau``,
+#: the current sensor's 5 us time constant).  With those two the ideal device's best
+#: configuration holds on their devices otherwise unchanged.
 NONIDEAL_BEST = {
     "thinning": {"estimator.calib_map": 0},
-    "visco_C": {"estimator.calib_map": 0, "estimator.kf_lead": 0.0},
+    "visco_C": {"estimator.visco_tau": 0.05},
     "drift": {"estimator.calib_map": 0},
     "phase_lag": {"estimator.v_match_tau": 5e-6},
 }
@@ -153,15 +155,15 @@ def _fig16(out, r, keep, fm, noise):
 def validation_job(key, common, validation_only, stops, with_traces=False):
     """Calibration run, fit, the four validation runs with that fit: Table IV of one config."""
     from ..cosim.system import run_system
-    from .calibration_fit import calibration_map, fit_calibration, fit_physics_map
+    from .calibration_fit import calibration_map, fit_map
     t0 = time.perf_counter()
     cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"), parameters=common)
     keep = cal.time >= cal.time[0] + SETTLE_TIME
-    if int(common.get("estimator.calib_map", 0)) == 1:
-        fit = fit_physics_map(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
-    else:
-        fit = fit_calibration(cal["estimator.C_hat"][keep], cal["plant.d"][keep])
-    resid = calibration_map(fit)(cal["estimator.C_hat"][keep]) - cal["plant.d"][keep]
+    fit, c_map = fit_map(cal["estimator.C_hat"], cal["plant.d"], keep,
+                         int(common.get("estimator.calib_map", 0)),
+                         float(common.get("estimator.visco_tau", 0.0)) > 0.0,
+                         float(common.get("estimator.T_s", 50e-6)))
+    resid = calibration_map(fit)(c_map[keep]) - cal["plant.d"][keep]
     out = {"key": key, "fit": fit, "fit_resid_rms": float(np.sqrt(np.mean(resid ** 2))),
            "fit_resid_max": float(np.max(np.abs(resid))),
            "cal_range": (float(cal["plant.d"][keep].min()), float(cal["plant.d"][keep].max())),

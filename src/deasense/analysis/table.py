@@ -95,7 +95,10 @@ def best_tables(done, runs, quiet_runs, table, device="ideal") -> str:
     device)."""
     best = [next(done) for _ in VALIDATION]
     if device == "paper":
-        opts = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in devices.BEST_CONFIG.items())
+        opts = ", ".join(f"{k.split('.', 1)[1]} = {v!r}" for k, v in devices.BEST_CONFIG.items()
+                         if k != "estimator.visco_tau")
+        if devices.BEST_CONFIG.get("estimator.visco_tau", 0.0) > 0.0:
+            opts += ", the viscoelastic-aware map (visco_k, visco_tau identified with the map)"
         text = (f"\nThe best configuration for the paper device (ssp/PaperDeviceBest.ssv: {opts}; "
                 f"its own calibration, fitted on the paper device's calibration run), same runs "
                 f"and noise seeds:\n" + table(best) + "\n")

@@ -14,7 +14,11 @@ Per sample (v_k, i_k):
    becomes the anchor of the charge path C = q / (v - Rs i), q the integrated current
    -> ``C_hat``;
 5. calibration map (:mod:`.calibration`) -> ``d_hat``: the paper's cubic polynomial or
-   (``calib_map`` = 1) the physics map of the cone.
+   (``calib_map`` = 1) the physics map of the cone; with ``visco_tau`` > 0
+   (:mod:`.viscoelastic_map`) of the static capacitance, C_hat without its viscoelastic part.
+
+Ahead of step 1, with ``v_match_tau`` > 0 (:mod:`.channel_match`), the voltage samples are
+low-passed like a lagging current channel.
 
 Around them: the step must start where the last one ended (time discipline,
 :func:`deasense.core.params.time_tolerance`), and the excitation monitor
@@ -55,6 +59,7 @@ from .models import N_PARAMS
 from .parameters import PARAMETERS, POST_FILTERS, check_combination
 from .post_filter import fractional_comb
 from .rc_series import rc_series_kernel
+from .viscoelastic_map import viscoelastic_map
 
 __all__ = ["SelfSensingEstimatorCore", "POST_FILTERS"]
 
@@ -129,6 +134,10 @@ class SelfSensingEstimatorCore(CoreBase):
             # the charge path, the kernel's C_hat its anchor
             self.step, self._get, self._put = charge_fusion(
                 self, p, (self.step, self._get, self._put), self.M)
+        if p["visco_tau"] > 0.0:
+            # the map reads the static capacitance of whatever C_hat the chain gives
+            self.step, self._get, self._put = viscoelastic_map(
+                self, p, (self.step, self._get, self._put))
         if p["v_match_tau"] > 0.0:
             # outermost: every path reads the matched voltage
             self.step, self._get, self._put = channel_match(

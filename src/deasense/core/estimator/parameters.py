@@ -119,6 +119,13 @@ PARAMETERS = (
           "1 the physics map of the cone, d_hat = a0 + a1 s + a2 s^2 + a3 s^3 with "
           "s = sqrt(max(C_hat/c_ref - 1, 0)) (c_ref then the fitted flat-membrane capacitance; "
           "docs/BEST.md)", 0, 1, integer=True, choices=MAPS),
+    Param("visco_tau", 0.0, "s", "viscoelastic-aware map: relaxation time of the part of C "
+          "that follows the film's viscoelastic state; d_hat is the map of the static "
+          "capacitance C_s, C_hat = C_s + visco_k (C_s - LP(C_s)) inverted sample by sample "
+          "(LP first-order of this time constant; identified with visco_k on the calibration "
+          "run); 0 maps C_hat itself (the paper)", 0.0, 100.0),
+    Param("visco_k", 0.0, "", "viscoelastic-aware map (visco_tau > 0): the relative size of "
+          "C's relaxing part (negative: C lags the stroke)", -0.5, 0.5),
     Param("rls_form", FORM_BOUNDED, "", "RLS form: 0 plain eq. (12); 1 bounded covariance "
           "(trace(P)/n <= p_max; identical to (12) under excitation, finite without it)",
           0, 1, integer=True, choices=FORMS),
@@ -211,6 +218,9 @@ def check_combination(p: dict) -> tuple[int, float | None]:
                 raise ParameterError(f"parameter cf_comb_lag = {p['cf_comb_lag']!r} s is "
                                      f"{lag} samples; it must be 1 to {M - 1} (less than "
                                      f"one sensing period)")
+    if p["visco_tau"] > 0.0 and p["visco_tau"] < p["T_s"]:
+        raise ParameterError(f"parameter visco_tau = {p['visco_tau']!r} s must be at least "
+                             f"T_s = {p['T_s']!r} s (or 0: off)")
     if p["post_filter"] == 3 and frac is not None:
         raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                              f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
