@@ -14,6 +14,13 @@ C_cal = (C_hat - beta) / alpha, is the one the calibration run traced (learned t
 a polynomial of C in v^2).  (alpha, beta) are fitted per run over all its slow samples by
 nonlinear least squares, and the paper's cubic is applied to the corrected C.
 
+Last, the bound of any tracker that learns the drift within the run: the drift is taken out
+of C_hat by its true value (the device's drift parameters and the runs' session clocks),
+offline, with the calibration run treated alike and the viscoelastic-aware map refitted;
+either from the start (a perfect tracker), or only from the first arrival in the top well on
+(exactly, at once: the earliest a tracker can see the top of the map), with the rest state at
+the run's start anchoring an offset before that.
+
     python studies/paper_device_bound.py       # about 3 min on 2 cores
 """
 from __future__ import annotations
@@ -25,8 +32,11 @@ from scipy.optimize import least_squares
 
 from deasense.analysis import device
 from deasense.analysis.accuracy import SETTLE_TIME, self_sensing_error
-from deasense.analysis.calibration_fit import calibration_map, fit_calibration
+from deasense.analysis.calibration_fit import (calibration_map, fit_calibration, fit_map,
+                                               static_capacitance)
+from deasense.core.plant.plant import DEAPlantCore, derived_constants
 from deasense.cosim import project as projects
+from deasense.cosim import ssp as sspfile
 from deasense.cosim.system import run_system
 from deasense.analysis.reproduce import validation_job
 from deasense.cosim.experiments import VALIDATION
@@ -57,9 +67,7 @@ def slow(t, c):
     return (t >= t[0] + SETTLE_TIME) & (np.abs(np.gradient(cs, t) / cs) < SLOW)
 
 
-def mechanics_refit():
-    with mp.Pool(2) as pool:
-        runs = dict(pool.map(record, ["Calibration", *VALIDATION]))
+def mechanics_refit(runs):
     t, d, c, v = runs["Calibration"]
     keep = t >= t[0] + SETTLE_TIME
     cmap = calibration_map(fit_calibration(c[keep], d[keep]))
@@ -86,6 +94,43 @@ def mechanics_refit():
         print(f"  {name:13s} alpha {alpha:.4f}, beta {beta * 100:+.2f} pF: {fig[0]}  ->  {fig[1]}")
 
 
+def tracker_bound(runs, ref):
+    dev = device.read_device()
+    plant = {p.name: p.default for p in DEAPlantCore.PARAMETERS}
+    plant.update({k.split(".", 1)[1]: v for k, v in dev.items() if k.startswith("plant.")})
+    c0 = derived_constants(plant)["c0"]
+    a, b, tau_d = plant["drift_c0"], plant["drift_cs"], plant["drift_tau"]
+    source = projects.current().source
+
+    def undrifted(name, t, c):
+        start = 0.0 if name == "Calibration" else float(
+            dict(sspfile.read_ssv(source(f"experiments/{name}.ssv")))["plant.session_start"])
+        g = 1.0 - np.exp(-(start + t - t[0]) / tau_d)
+        return (c + b * g * c0) / (1.0 + (a + b) * g)
+
+    t, d, c, _ = runs["Calibration"]
+    keep = t >= t[0] + SETTLE_TIME
+    cal = undrifted("Calibration", t, c)
+    fit, _ = fit_map(cal, d, keep, 0, True)
+    dmap = calibration_map(fit)
+    rest_cal = cal[(t >= t[0] + SETTLE_TIME) & (t < t[0] + 0.1)].mean()
+    print("\nthe drift taken out by its true value (offline), best / paper configuration: peak, RMS")
+    for label, perfect in (("from the start", True),
+                           ("from the first arrival at the top, a rest offset before", False)):
+        row = []
+        for name in VALIDATION:
+            t, d, c, _ = runs[name]
+            x = undrifted(name, t, c)
+            if not perfect:
+                off = c[(t >= t[0] + SETTLE_TIME) & (t < t[0] + 0.1)].mean() - rest_cal
+                x = np.where(t >= t[np.argmax(c > TOP)], x, c - off)
+            e, _, _ = self_sensing_error(t, d, dmap(static_capacitance(
+                x, fit["visco_k"], fit["visco_tau"], 50e-6)), SETTLE_TIME)
+            row.append(f"{np.max(np.abs(e)) / abs(ref[name]['peak']):8.2f}, "
+                       f"{np.sqrt(np.mean(e ** 2)) / ref[name]['rms']:4.2f}")
+        print(f"  {label:58s}" + "".join(row))
+
+
 def main():
     dev = device.read_device()
     nodrift = {k: v for k, v in dev.items() if not k.startswith("plant.drift")}
@@ -109,7 +154,10 @@ def main():
         if "visco_k" in fit:
             print(f"{'':4s}identified on the calibration run: visco_k = {fit['visco_k']}, "
                   f"visco_tau = {fit['visco_tau']} s")
-    mechanics_refit()
+    with mp.Pool(2) as pool:
+        runs = dict(pool.map(record, ["Calibration", *VALIDATION]))
+    mechanics_refit(runs)
+    tracker_bound(runs, ref)
 
 
 if __name__ == "__main__":
