@@ -34,12 +34,12 @@ from deasense.analysis import device
 from deasense.analysis.accuracy import SETTLE_TIME, self_sensing_error
 from deasense.analysis.calibration_fit import (calibration_map, fit_calibration, fit_map,
                                                static_capacitance)
+from deasense.analysis.reproduce import validation_job
 from deasense.core.plant.plant import DEAPlantCore, derived_constants
 from deasense.cosim import project as projects
 from deasense.cosim import ssp as sspfile
-from deasense.cosim.system import run_system
-from deasense.analysis.reproduce import validation_job
 from deasense.cosim.experiments import VALIDATION
+from deasense.cosim.system import run_system
 
 
 def job(spec):

@@ -26,14 +26,7 @@ def _run(n=200000):
     cs = 1.02e-10 + 0.78e-10 * (3 * x ** 2 - 2 * x ** 3)
     u = cs / 1.2e-10 - 1.0
     d = 3.3e-3 + 5.6e-3 * u - 4.3e-3 * u ** 2 + 3.0e-3 * u ** 3
-    import test_estimator_viscoelastic_map as ref
-    old = ref.K, ref.TAU
-    ref.K, ref.TAU = K, TAU
-    try:
-        c = _measured(t, cs)
-    finally:
-        ref.K, ref.TAU = old
-    return t, c, d
+    return t, _measured(t, cs, K, TAU), d
 
 
 def test_vectorised_static_capacitance_is_the_estimators_recursion():

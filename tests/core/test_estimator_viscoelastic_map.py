@@ -28,16 +28,16 @@ def _static(t):
     return 1.02e-10 + 0.78e-10 * (s(up) - s(down))
 
 
-def _measured(t, cs):
+def _measured(t, cs, k=K, tau=TAU):
     """C = C_s + k (C_s - LP(C_s)), tau LP' = C_s - LP, the low-pass integrated exactly for C_s
     linear between samples (at rest before the first sample)."""
-    a = math.exp(-TS / TAU)
-    r = TAU / TS * (1.0 - a)
+    a = math.exp(-TS / tau)
+    r = tau / TS * (1.0 - a)
     lp = np.empty_like(cs)
     lp[0] = cs[0]
     for j in range(1, cs.size):
         lp[j] = a * lp[j - 1] + (1.0 - r) * cs[j] + (r - a) * cs[j - 1]
-    return cs + K * (cs - lp)
+    return cs + k * (cs - lp)
 
 
 def _wrapped(seq, params=P, excited=None):

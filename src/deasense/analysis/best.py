@@ -105,6 +105,18 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
         result = run_system(calibration_ssp, parameters=params, stop_time=stop_time)
     else:
         result = run_ssp(calibration_ssp, parameters=params, stop_time=stop_time)
+    fit, resid = fit_calibration_run(config, result)
+    summary = {"samples": int(resid.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
+               "max_um": float(np.max(np.abs(resid)) * 1e6)}
+    keys = CALIBRATION_KEYS + (VISCO_KEYS if "visco_k" in fit else ())
+    return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
+
+
+def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
+    """Fit the map ``config`` selects (``estimator.calib_map``; with ``estimator.visco_tau`` > 0
+    of the static capacitance, visco_k and visco_tau identified too) to a recorded calibration
+    run after the settling time.  Returns (the fitted estimator parameters, without the
+    ``estimator.`` prefix; the residual d_hat - d [m] on the samples fitted)."""
     keep = result.time >= result.time[0] + SETTLE_TIME
     visco = float(config.get("estimator.visco_tau", 0.0)) > 0.0
     T_s = float(config.get("estimator.T_s", 50e-6))
@@ -113,12 +125,7 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
                          f"calibration run; it was recorded every {result.time[1] - result.time[0]!r} s")
     fit, c_map = fit_map(result["estimator.C_hat"], result["plant.d"], keep,
                          int(config.get("estimator.calib_map", 0)), visco, T_s)
-    d = result["plant.d"][keep]
-    resid = calibration_map(fit)(c_map[keep]) - d
-    summary = {"samples": int(d.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
-               "max_um": float(np.max(np.abs(resid)) * 1e6)}
-    keys = CALIBRATION_KEYS + (VISCO_KEYS if visco else ())
-    return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
+    return fit, calibration_map(fit)(c_map[keep]) - result["plant.d"][keep]
 
 
 def config_digest(config: dict = CONFIG) -> str:

@@ -27,6 +27,7 @@ from . import bench
 from . import device as devices
 from .accuracy import SETTLE_TIME, error_figures
 from .best import CONFIG as BEST_CONFIG
+from .best import fit_calibration_run
 from ..cosim import project as projects
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
 
@@ -155,15 +156,10 @@ def _fig16(out, r, keep, fm, noise):
 def validation_job(key, common, validation_only, stops, with_traces=False):
     """Calibration run, fit, the four validation runs with that fit: Table IV of one config."""
     from ..cosim.system import run_system
-    from .calibration_fit import calibration_map, fit_map
     t0 = time.perf_counter()
     cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"), parameters=common)
     keep = cal.time >= cal.time[0] + SETTLE_TIME
-    fit, c_map = fit_map(cal["estimator.C_hat"], cal["plant.d"], keep,
-                         int(common.get("estimator.calib_map", 0)),
-                         float(common.get("estimator.visco_tau", 0.0)) > 0.0,
-                         float(common.get("estimator.T_s", 50e-6)))
-    resid = calibration_map(fit)(c_map[keep]) - cal["plant.d"][keep]
+    fit, resid = fit_calibration_run(common, cal)
     out = {"key": key, "fit": fit, "fit_resid_rms": float(np.sqrt(np.mean(resid ** 2))),
            "fit_resid_max": float(np.max(np.abs(resid))),
            "cal_range": (float(cal["plant.d"][keep].min()), float(cal["plant.d"][keep].max())),
