@@ -11,10 +11,10 @@ that call too).
 The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of
 ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the ratio
 best / paper is printed with its 3 us budget.  The mechanisms added for the non-ideal devices,
-the channel matching (``v_match_tau`` 5 us, on the best configuration: the lag device's best)
-and the viscoelastic-aware map (on the paper device's best, ``ssp/PaperDeviceBest.ssv``), are
-measured against the same configurations without them, their sum against the 3 us they may
-cost together.  ``--options``
+the channel matching (``v_match_tau`` 5 us, on the best configuration: the lag device's best),
+the viscoelastic-aware map and the drift tracker (on the paper device's best,
+``ssp/PaperDeviceBest.ssv``), are measured against the same configurations without them,
+their sum against the 3 us they may cost together.  ``--options``
 also measures each of the options those configurations are made of alone on top of the
 paper's configuration.
 
@@ -123,10 +123,14 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     configs = {"paper": {}, "best": best_parameters()}
     # the lag device's best configuration: the best with the voltage matched to a 5 us lag
     configs["best, channel matched"] = dict(configs["best"], v_match_tau=5e-6)
-    # the paper device's best: the cubic and the viscoelastic-aware map, and without the map
+    # the paper device's best: the cubic, the viscoelastic-aware map and the drift tracker;
+    # without the tracker; without the tracker and the map
     configs["paper device best"] = best_parameters("paper_device_best.ssv")
-    configs["paper device best without the map"] = {
-        k: v for k, v in configs["paper device best"].items() if not k.startswith("visco_")}
+    configs["paper device best without the tracker"] = {
+        k: v for k, v in configs["paper device best"].items() if not k.startswith("drift_")}
+    configs["paper device best without the tracker and the map"] = {
+        k: v for k, v in configs["paper device best without the tracker"].items()
+        if not k.startswith("visco_")}
     if options:
         configs.update(OPTIONS)
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,13 +166,15 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     # without them, against the 3 us they may cost together
     us_match = us["this", "best, channel matched"]
     us_dev = us["this", "paper device best"]
-    us_nomap = us["this", "paper device best without the map"]
-    added = (us_match - us_best) + (us_dev - us_nomap)
+    us_notrack = us["this", "paper device best without the tracker"]
+    us_nomap = us["this", "paper device best without the tracker and the map"]
+    added = (us_match - us_best) + (us_notrack - us_nomap) + (us_dev - us_notrack)
     print(f"paper device best (ssp/PaperDeviceBest.ssv): {us_dev:.3f} us/step, / paper "
           f"configuration {us_dev / us_core:.3f}")
     print(f"  new mechanisms: channel matching {us_match - us_best:+.3f} us/step (on the best "
-          f"configuration), viscoelastic-aware map {us_dev - us_nomap:+.3f} us/step (on the paper "
-          f"device's best); together {added:+.3f} us/step, budget {BEST_BUDGET_US:g} us: "
+          f"configuration), viscoelastic-aware map {us_notrack - us_nomap:+.3f} us/step and drift "
+          f"tracker {us_dev - us_notrack:+.3f} us/step (on the paper device's best); together "
+          f"{added:+.3f} us/step, budget {BEST_BUDGET_US:g} us: "
           f"{'within' if added <= BEST_BUDGET_US else 'ABOVE'}")
     for name in OPTIONS if options else ():
         print(f"  option {name:36s}: {us['this', name]:.3f} us/step, / paper "

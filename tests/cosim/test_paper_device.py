@@ -109,9 +109,9 @@ def test_write_calibration_writes_a_parameter_set_with_its_fingerprint(built, tm
 
 def test_best_configuration_on_the_paper_device(built):
     """PaperDeviceBest's configuration, calibrated here, against the paper configuration on the
-    test's first seed set (nothing was tuned on it): not worse on any run, in peak and RMS.
-    On the device without its session drift (a perfect drift tracker) it reaches the target
-    of half the paper configuration's errors on every run; the drift is what is left."""
+    test's first seed set (nothing was tuned on it): at most half the paper configuration's
+    peak and RMS on every run.  On the device without its session drift the drift tracker
+    finds nothing to correct, and the target holds there too."""
     seeds = SEEDS[0]
     paper = _table(str(built["ssp"]), seeds)
     best = _table(str(built["ssp"]), seeds, "best")
@@ -119,6 +119,6 @@ def test_best_configuration_on_the_paper_device(built):
     ratio = lambda rows, n: (abs(rows[n]["peak"]) / abs(paper[n]["peak"]),   # noqa: E731
                              rows[n]["rms"] / paper[n]["rms"])
     on_device = {n: ratio(best, n) for n in VALIDATION}
-    assert all(max(r) <= 1.0 for r in on_device.values()), on_device
+    assert all(max(r) <= 0.5 for r in on_device.values()), on_device
     without_drift = {n: ratio(nodrift, n) for n in VALIDATION}
     assert all(max(r) <= 0.5 for r in without_drift.values()), without_drift

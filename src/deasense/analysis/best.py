@@ -31,6 +31,8 @@ import numpy as np
 
 from ..files import atomic_write
 from ..core.estimator import SelfSensingEstimatorCore
+from ..core.estimator.filters import comb_length
+from ..core.estimator.viscoelastic_map import warm_samples
 from ..cosim import project as projects
 from ..cosim import ssp as sspfile
 from ..cosim.runner import run_ssp
@@ -38,7 +40,7 @@ from ..cosim.sweep import run_point
 from ..cosim.system import run_system
 from .accuracy import SETTLE_TIME
 from .calibration import calibration_fingerprint
-from .calibration_fit import calibration_map, fit_map
+from .calibration_fit import calibration_map, fit_drift_tracker, fit_map
 
 #: The best configuration (the best configuration study has the comparison behind it): the paper's Table I
 #: regression form (mu 0.7, prefilter 250 us, comb M = 20), with
@@ -87,6 +89,9 @@ CONFIG = {
 CALIBRATION_KEYS = ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")
 #: and, for a configuration with the viscoelastic-aware map (``estimator.visco_tau`` > 0), these
 VISCO_KEYS = ("visco_k", "visco_tau")
+#: and, with the drift tracker (``estimator.drift_track`` = 1), its identified mechanics
+DRIFT_KEYS = ("drift_m", "drift_c", *(f"drift_r{j}" for j in range(6)), "drift_bv", "drift_d0",
+              "drift_c_well", "drift_ridge")
 
 
 #: the file name of the best configuration among the sources
@@ -100,7 +105,9 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     Returns (``{"estimator.c_ref": ..., "estimator.calib_a0": ...}``, summary)."""
     if calibration_ssp is None:
         calibration_ssp = (project or projects.current()).ssp("Calibration")
-    params = dict(config)
+    # the drift tracker changes d_hat only and is identified on this run: off while it runs
+    params = {**config, "estimator.drift_track": 0} if "estimator.drift_track" in config \
+        else dict(config)
     if master == "cores":
         result = run_system(calibration_ssp, parameters=params, stop_time=stop_time)
     else:
@@ -108,7 +115,8 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     fit, resid = fit_calibration_run(config, result)
     summary = {"samples": int(resid.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
                "max_um": float(np.max(np.abs(resid)) * 1e6)}
-    keys = CALIBRATION_KEYS + (VISCO_KEYS if "visco_k" in fit else ())
+    keys = (CALIBRATION_KEYS + (VISCO_KEYS if "visco_k" in fit else ())
+            + (DRIFT_KEYS if "drift_m" in fit else ()))
     return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
 
 
@@ -125,6 +133,16 @@ def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
                          f"calibration run; it was recorded every {result.time[1] - result.time[0]!r} s")
     fit, c_map = fit_map(result["estimator.C_hat"], result["plant.d"], keep,
                          int(config.get("estimator.calib_map", 0)), visco, T_s)
+    if int(config.get("estimator.drift_track", 0)):
+        # the drift tracker's periods start with the first static capacitance (record index
+        # 0 is the initial output, before the first step)
+        defaults = {q.name: q.default for q in SelfSensingEstimatorCore.PARAMETERS}
+        M = comb_length(T_s, float(config.get("estimator.f_e", defaults["f_e"])))
+        fit.update(fit_drift_tracker(
+            c_map, result["amplifier.v_meas"], result["plant.d"], keep, fit, T_s, M,
+            float(config.get("estimator.drift_fc", defaults["drift_fc"])),
+            float(config.get("estimator.drift_start", defaults["drift_start"])),
+            warm_samples(T_s) + 1))
     return fit, calibration_map(fit)(c_map[keep]) - result["plant.d"][keep]
 
 

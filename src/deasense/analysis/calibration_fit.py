@@ -173,3 +173,90 @@ def fit_map(C_hat, d, keep, calib_map: int = 0, viscoelastic: bool = False,
     fit = fit_physics_map(C[keep], dd[keep]) if calib_map == 1 else fit_calibration(C[keep], dd[keep])
     fit.update(extra)
     return fit, C
+
+
+#: the part of the calibration run's stroke range below which the drift tracker's fit runs
+#: (the bottom well: the membrane crosses the lower 40 % before it snaps through)
+DRIFT_WELL = 0.4
+#: the drift tracker's ridge, in units of the calibration's mean square force
+DRIFT_RIDGE = 10.0
+
+
+def drift_blocks(C_s, v, M: int, first: int) -> tuple[np.ndarray, np.ndarray]:
+    """The sensing-period means of C_s and v^2 the drift tracker
+    (:mod:`deasense.core.estimator.drift_tracker`) updates with: periods of M samples from
+    the sample ``first`` on."""
+    c = np.asarray(C_s, dtype=float).ravel()[first:]
+    u = np.asarray(v, dtype=float).ravel()[first:] ** 2
+    nb = c.size // M
+    return c[:nb * M].reshape(nb, M).mean(axis=1), u[:nb * M].reshape(nb, M).mean(axis=1)
+
+
+def state_variable_filter(u, fc: float, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The drift tracker's state-variable filter run over a block-rate signal: its output, the
+    output's derivative and second derivative (the filter starts at rest at u[0])."""
+    from ..core.estimator.drift_tracker import SVF_ZETA, svf_coefficients
+    p11, p12, p21, p22, g1, g2 = svf_coefficients(fc, T)
+    w = 2.0 * np.pi * fc
+    x = np.asarray(u, dtype=float)
+    y1, y2 = np.empty_like(x), np.empty_like(x)
+    a, b = float(x[0]), 0.0
+    for k, xk in enumerate(x.tolist()):
+        a, b = p11 * a + p12 * b + g1 * xk, p21 * a + p22 * b + g2 * xk
+        y1[k], y2[k] = a, b
+    return y1, y2, w * w * (x - y1) - 2.0 * SVF_ZETA * w * y2
+
+
+def fit_drift_tracker(C_s, v, d, keep, fit: dict, T_s: float, M: int, fc: float = 30.0,
+                      start: float = 0.01, first: int = 0) -> dict:
+    """The drift tracker's mechanics identified on a calibration run.
+
+    ``C_s``: the static capacitance of the whole run (:func:`static_capacitance`), ``v`` the
+    measured voltage, ``d`` the measured stroke (only its range on the samples ``keep`` is
+    used: it sets the bottom well, the lower :data:`DRIFT_WELL` of the range), ``fit`` the
+    cubic and (visco_k, visco_tau) fitted on that run, ``first`` the sample the tracker's
+    first sensing period starts at.  The stroke is the estimator's own, the cubic of C_s, so
+    that the map's residual is part of the identified mechanics; the least-squares fit of
+
+        LP[m d'' + c d' + R(d) + b_v d (d^2 - LP_v(d^2))] = LP[v^2 / (2 map'(C_s))]
+
+    over the bottom well's periods gives the drift tracker's parameters (without the
+    ``estimator.`` prefix), with its ridge (:data:`DRIFT_RIDGE` times the mean square of the
+    force's variation) and the well's capacitance.
+    """
+    from ..core.estimator.drift_tracker import D_SCALE, R_TERMS
+    cb, ub = drift_blocks(C_s, v, M, first)
+    T = M * T_s
+    cref, a1, a2, a3 = fit["c_ref"], fit["calib_a1"], fit["calib_a2"], fit["calib_a3"]
+    x = cb / cref - 1.0
+    dh = fit["calib_a0"] + x * (a1 + x * (a2 + x * a3))
+    d1 = (a1 + x * (2.0 * a2 + 3.0 * a3 * x)) / cref
+    dd = np.asarray(d, dtype=float)[keep]
+    d_well = dd.min() + DRIFT_WELL * (dd.max() - dd.min())
+    order = np.argsort(dh)
+    c_well = float(np.interp(d_well, dh[order], cb[order]))
+    k0 = int(np.ceil(start / T - 1e-9))
+    sel = (np.arange(cb.size) >= k0) & (cb < c_well)
+    if sel.sum() < 10 * (R_TERMS + 3):
+        raise ValueError(f"the calibration run has {int(sel.sum())} sensing periods in its "
+                         f"bottom well (C below {c_well:.4g} F); the drift tracker needs "
+                         f"{10 * (R_TERMS + 3)}")
+    d0 = float(dh[sel].mean())
+    e = dh * dh
+    av = T / fit["visco_tau"]
+    ev = np.empty_like(e)
+    s = e[0]
+    for k, ek in enumerate(e.tolist()):
+        s += av * (ek - s)
+        ev[k] = s
+    F = state_variable_filter(0.5 * ub / d1, fc, T)[0]
+    _, vel, acc = state_variable_filter(dh, fc, T)
+    dn = (dh - d0) / D_SCALE
+    cols = [acc, vel] + [state_variable_filter(dn ** j, fc, T)[0] for j in range(R_TERMS)]
+    cols.append(state_variable_filter(dh * (e - ev), fc, T)[0])
+    theta, *_ = np.linalg.lstsq(np.array(cols).T[sel], F[sel], rcond=None)
+    out = {"drift_m": float(theta[0]), "drift_c": float(theta[1])}
+    out.update({f"drift_r{j}": float(theta[2 + j]) for j in range(R_TERMS)})
+    out.update({"drift_bv": float(theta[-1]), "drift_d0": d0, "drift_c_well": c_well,
+                "drift_ridge": float(DRIFT_RIDGE * np.var(F[sel]))})
+    return out

@@ -49,9 +49,11 @@ SHIPPED = {k: v for k, v in SHIPPED_SETS.items() if k != "best.ssv"}
 #: (:data:`deasense.analysis.best.CONFIG`) with the paper's cubic instead of the physics map
 #: of the cone (the drifted map is no longer the cone's; measured, the cubic is the better
 #: of the two on every run) and the viscoelastic-aware map (``visco_tau`` > 0: the device's C
-#: relaxes with the film; its calibration identifies visco_k and visco_tau), calibrated on the
-#: paper device's calibration run.
-BEST_CONFIG = {**IDEAL_BEST_CONFIG, "estimator.calib_map": 0, "estimator.visco_tau": 0.05}
+#: relaxes with the film; its calibration identifies visco_k and visco_tau) and the drift
+#: tracker (``drift_track`` = 1: the session drift re-anchored on the membrane's mechanics,
+#: identified on the calibration run), calibrated on the paper device's calibration run.
+BEST_CONFIG = {**IDEAL_BEST_CONFIG, "estimator.calib_map": 0, "estimator.visco_tau": 0.05,
+               "estimator.drift_track": 1}
 
 #: what each configuration's calibration file is
 FILES = {"paper": CALIBRATION_FILE, "best": BEST_FILE}

@@ -55,11 +55,13 @@ NONIDEAL = {
 #: map (``visco_tau`` > 0 turns it on; the calibration identifies visco_k and visco_tau); a
 #: lagging current channel is matched by the same low-pass on the voltage (``v_match_tau``,
 #: the current sensor's 5 us time constant).  With those two the ideal device's best
-#: configuration holds on their devices otherwise unchanged.
+#: configuration holds on their devices otherwise unchanged.  A permittivity that drifts
+#: between the calibration and the run is re-anchored by the drift tracker (``drift_track``,
+#: which reads the viscoelastic-aware map's static capacitance and the cubic).
 NONIDEAL_BEST = {
     "thinning": {"estimator.calib_map": 0},
     "visco_C": {"estimator.visco_tau": 0.05},
-    "drift": {"estimator.calib_map": 0},
+    "drift": {"estimator.calib_map": 0, "estimator.visco_tau": 0.05, "estimator.drift_track": 1},
     "phase_lag": {"estimator.v_match_tau": 5e-6},
 }
 
@@ -157,7 +159,10 @@ def validation_job(key, common, validation_only, stops, with_traces=False):
     """Calibration run, fit, the four validation runs with that fit: Table IV of one config."""
     from ..cosim.system import run_system
     t0 = time.perf_counter()
-    cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"), parameters=common)
+    # the drift tracker changes d_hat only and is identified on the calibration run: off there
+    cal_params = {**common, "estimator.drift_track": 0} if "estimator.drift_track" in common else common
+    cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"),
+                     parameters=cal_params)
     keep = cal.time >= cal.time[0] + SETTLE_TIME
     fit, resid = fit_calibration_run(common, cal)
     out = {"key": key, "fit": fit, "fit_resid_rms": float(np.sqrt(np.mean(resid ** 2))),

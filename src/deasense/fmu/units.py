@@ -15,6 +15,8 @@ UNITS = {
     "kg": dict(kg=1),
     "N": dict(kg=1, m=1, s=-2),
     "N/m": dict(kg=1, s=-2),
+    "N/m3": dict(kg=1, m=-2, s=-2),
+    "N2": dict(kg=2, m=2, s=-4),
     "N.s/m": dict(kg=1, s=-1),
     "Pa": dict(kg=1, m=-1, s=-2),
     "Pa.s": dict(kg=1, m=-1, s=-1),

@@ -15,7 +15,9 @@ Per sample (v_k, i_k):
    -> ``C_hat``;
 5. calibration map (:mod:`.calibration`) -> ``d_hat``: the paper's cubic polynomial or
    (``calib_map`` = 1) the physics map of the cone; with ``visco_tau`` > 0
-   (:mod:`.viscoelastic_map`) of the static capacitance, C_hat without its viscoelastic part.
+   (:mod:`.viscoelastic_map`) of the static capacitance, C_hat without its viscoelastic part;
+   with ``drift_track`` = 1 (:mod:`.drift_tracker`) of that capacitance corrected for a drift
+   of the map since the calibration, re-anchored on the membrane's mechanics.
 
 Ahead of step 1, with ``v_match_tau`` > 0 (:mod:`.channel_match`), the voltage samples are
 low-passed like a lagging current channel.
@@ -54,6 +56,7 @@ from .calibration import stroke
 from .capacitor import capacitor_kernel
 from .channel_match import channel_match
 from .charge import charge_fusion
+from .drift_tracker import drift_tracker
 from .full_model import full_model_kernel
 from .models import N_PARAMS
 from .parameters import PARAMETERS, POST_FILTERS, check_combination
@@ -138,6 +141,10 @@ class SelfSensingEstimatorCore(CoreBase):
             # the map reads the static capacitance of whatever C_hat the chain gives
             self.step, self._get, self._put = viscoelastic_map(
                 self, p, (self.step, self._get, self._put))
+        if p["drift_track"]:
+            # the map of the drift-corrected static capacitance
+            self.step, self._get, self._put = drift_tracker(
+                self, p, (self.step, self._get, self._put), self.M)
         if p["v_match_tau"] > 0.0:
             # outermost: every path reads the matched voltage
             self.step, self._get, self._put = channel_match(

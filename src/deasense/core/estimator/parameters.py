@@ -126,6 +126,31 @@ PARAMETERS = (
           "run); 0 maps C_hat itself (the paper)", 0.0, 100.0),
     Param("visco_k", 0.0, "", "viscoelastic-aware map (visco_tau > 0): the relative size of "
           "C's relaxing part (negative: C lags the stroke)", -0.5, 0.5),
+    Param("drift_track", 0, "", "drift tracker: 1 re-anchors the map on the mechanics, a "
+          "gain and an offset of C fitted so that the stroke and its force satisfy the "
+          "membrane's mechanics identified on the calibration run (needs visco_tau > 0 and the "
+          "cubic; docs/guide/paper_device.md); 0 off (the paper)", 0, 1, integer=True,
+          choices={0: "off", 1: "on"}),
+    Param("drift_fc", 30.0, "Hz", "drift tracker: corner frequency of the state-variable "
+          "filter applied to every term of the mechanics", 0.1, 1e4),
+    Param("drift_start", 0.01, "s", "drift tracker: the fit takes sensing periods from this "
+          "long after its first one on (which follows the viscoelastic-aware map's 20 ms "
+          "warm-up)", 0.0, 1e6),
+    Param("drift_c_well", 0.0, "F", "drift tracker: the fit takes the periods whose mean static "
+          "capacitance is below this (the bottom well; identified on the calibration run)",
+          0.0, C_MAX),
+    Param("drift_m", 0.0, "kg", "drift tracker: the mechanics' moving mass (identified)",
+          -1e3, 1e3),
+    Param("drift_c", 0.0, "N.s/m", "drift tracker: the mechanics' damping (identified)",
+          -1e6, 1e6),
+    *(Param(f"drift_r{j}", 0.0, "N", f"drift tracker: the restoring force R(d), coefficient "
+            f"of ((d - drift_d0) / 1 mm)^{j} (identified)", -1e6, 1e6) for j in range(6)),
+    Param("drift_bv", 0.0, "N/m3", "drift tracker: the film's viscoelastic force "
+          "b_v d (d^2 - LP(d^2)), LP of time constant visco_tau (identified)", -1e15, 1e15),
+    Param("drift_d0", 0.0, "m", "drift tracker: the stroke R(d) is centred on (identified)",
+          -1.0, 1.0),
+    Param("drift_ridge", 1.0, "N2", "drift tracker: ridge of the least-squares fit towards no "
+          "drift (identified as 10 times the calibration's mean square force)", 1e-30, 1e30),
     Param("rls_form", FORM_BOUNDED, "", "RLS form: 0 plain eq. (12); 1 bounded covariance "
           "(trace(P)/n <= p_max; identical to (12) under excitation, finite without it)",
           0, 1, integer=True, choices=FORMS),
@@ -221,6 +246,16 @@ def check_combination(p: dict) -> tuple[int, float | None]:
     if p["visco_tau"] > 0.0 and p["visco_tau"] < p["T_s"]:
         raise ParameterError(f"parameter visco_tau = {p['visco_tau']!r} s must be at least "
                              f"T_s = {p['T_s']!r} s (or 0: off)")
+    if p["drift_track"]:
+        if not p["visco_tau"] > 0.0:
+            raise ParameterError(f"parameter drift_track = 1 needs the viscoelastic-aware map "
+                                 f"(visco_tau > 0), got visco_tau = {p['visco_tau']!r} s")
+        if p["calib_map"] != 0:
+            raise ParameterError(f"parameter drift_track = 1 needs the paper's cubic "
+                                 f"(calib_map = 0), got calib_map = {p['calib_map']}")
+        if not p["drift_fc"] * M * p["T_s"] < 0.25:
+            raise ParameterError(f"parameter drift_fc = {p['drift_fc']!r} Hz must be below a "
+                                 f"quarter of the sensing rate, {0.25 / (M * p['T_s']):.6g} Hz")
     if p["post_filter"] == 3 and frac is not None:
         raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                              f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")

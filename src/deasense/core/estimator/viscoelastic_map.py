@@ -53,6 +53,7 @@ def viscoelastic_map(core, p: dict, kernel: tuple) -> tuple:
     n = 0                           # samples seen, up to nwarm
 
     cubic = p["calib_map"] == 0
+    core.C_static = None            # C_s of the last sample, for the drift tracker
 
     def step(t, h, v, i):
         nonlocal lp, n
@@ -63,9 +64,11 @@ def viscoelastic_map(core, p: dict, kernel: tuple) -> tuple:
         if n < nwarm:
             n += 1
             lp = c
+            core.C_static = None
             return                  # the kernel's d_hat = map(C_hat) stands
         x = (c + k * lp) * ik
         lp += a * (x - lp)
+        core.C_static = x
         if cubic:                   # the paper's cubic written out (a call costs ~0.1 us)
             u = x / cref - 1.0
             core.d_hat = a0 + u * (a1 + u * (a2 + u * a3))
