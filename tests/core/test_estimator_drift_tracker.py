@@ -60,3 +60,10 @@ def test_combinations_it_cannot_run_are_refused_in_one_line(bad, name):
     with pytest.raises(ParameterError) as err:
         Core(**{**MAP, **MECH, **bad})
     assert name in str(err.value) and "\n" not in str(err.value)
+
+
+def test_without_identified_mechanics_it_changes_nothing():
+    """drift_c_well at its default (0): no period enters the fit, d_hat is the map's."""
+    v, i = _signals()
+    plain = Core(**MAP).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"]
+    assert Core(**MAP, drift_track=1).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"] == plain

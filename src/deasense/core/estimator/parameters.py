@@ -137,8 +137,8 @@ PARAMETERS = (
           "long after its first one on (which follows the viscoelastic-aware map's 20 ms "
           "warm-up)", 0.0, 1e6),
     Param("drift_c_well", 0.0, "F", "drift tracker: the fit takes the periods whose mean static "
-          "capacitance is below this (the bottom well; identified on the calibration run)",
-          0.0, C_MAX),
+          "capacitance is below this (the bottom well; identified on the calibration run); 0: "
+          "no period, the tracker changes nothing", 0.0, C_MAX),
     Param("drift_m", 0.0, "kg", "drift tracker: the mechanics' moving mass (identified)",
           -1e3, 1e3),
     Param("drift_c", 0.0, "N.s/m", "drift tracker: the mechanics' damping (identified)",
