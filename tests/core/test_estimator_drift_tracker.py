@@ -24,15 +24,21 @@ def _signals(n=6000):
     return v, i
 
 
-def test_only_d_hat_changes_and_the_tracker_moves_it():
+def test_only_d_hat_and_the_drift_outputs_change():
     v, i = _signals()
-    out = ("C_hat", "Rs_hat", "d_hat")
+    out = ("C_hat", "Rs_hat", "d_hat", "drift_gain", "drift_offset")
     plain = Core(**MAP).process(v, i, t0=0.0, outputs=out)
-    tracked = Core(**MAP, **MECH).process(v, i, t0=0.0, outputs=out)
+    core = Core(**MAP, **MECH)
+    tracked = core.process(v, i, t0=0.0, outputs=out)
     assert tracked["C_hat"] == plain["C_hat"] and tracked["Rs_hat"] == plain["Rs_hat"]
     # the first 20 ms (the map's warm-up) and one sensing period are untouched
     assert tracked["d_hat"][:420] == plain["d_hat"][:420]
     assert np.max(np.abs(np.subtract(tracked["d_hat"], plain["d_hat"]))) > 1e-7
+    # the outputs are the tracker's estimates (0 without it), gamma and c_ref o
+    assert set(plain["drift_gain"]) == set(plain["drift_offset"]) == {0.0}
+    g, o = core.get_state()["kernel"]["drift_tracker"][4:6]
+    assert (tracked["drift_gain"][-1], tracked["drift_offset"][-1]) == (g, MAP["c_ref"] * o)
+    assert g != 0.0
 
 
 def test_state_round_trip_and_refusals():
@@ -43,6 +49,7 @@ def test_state_round_trip_and_refusals():
     a.process(v[:3333], i[:3333], t0=0.0, outputs=())
     b = Core(**p)
     b.set_state(a.get_state())
+    assert (b.drift_gain, b.drift_offset) == (a.drift_gain, a.drift_offset)
     assert b.process(v[3333:], i[3333:], outputs=("d_hat",))["d_hat"] == whole[3333:]
     st = a.get_state()
     st["kernel"]["drift_tracker"] = st["kernel"]["drift_tracker"][:-1]

@@ -23,6 +23,8 @@ ridge ``drift_ridge`` towards no drift.  Only the bottom well enters (C below ``
 the membrane is stable there, and crosses it in every run before its first snap-through to
 the top), from ``drift_start`` after the tracker's first period on.
 
+The estimates are the outputs ``drift_gain`` (gamma) and ``drift_offset`` (c_ref o, in F).
+
 Block rate: the tracker averages C_s and v^2 over one sensing period (M samples: the mean
 force of the sensing sine included) and updates once per period; every sample gets the map
 of its C_s corrected by the estimate of the last period.  While the excitation monitor holds
@@ -138,8 +140,9 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
             det = sgg * soo - sgo * sgo
             if not det > 0.0:
                 return
-            st["g"] = -(soo * S[3] - sgo * S[4]) / det
+            st["g"] = core.drift_gain = -(soo * S[3] - sgo * S[4]) / det
             st["o"] = -(sgg * S[4] - sgo * S[3]) / det
+            core.drift_offset = cref * st["o"]
 
     def step(t, h, v, i):
         kstep(t, h, v, i)           # raises before any change on a refused sample
@@ -174,6 +177,7 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
         kput(s)
         st["sx"], st["su"], st["j"], st["k"] = vs[0], vs[1], int(vs[2]), int(vs[3])
         st["g"], st["o"], st["ev"] = vs[4], vs[5], vs[6]
+        core.drift_gain, core.drift_offset = st["g"], cref * st["o"]
         st["x"] = vs[7:7 + 2 * N_FILTERS]
         st["S"] = vs[7 + 2 * N_FILTERS:]
 

@@ -100,6 +100,11 @@ class SelfSensingEstimatorCore(CoreBase):
         Signal("excited", "", "1 while the regression is excited enough to update the estimates, "
                "0 while C_hat, d_hat and the RLS are held at their last good values "
                "(excitation monitor, judged once per sensing period)"),
+        Signal("drift_gain", "", "drift tracker (drift_track = 1): the gain gamma of the map's "
+               "drift since the calibration, C_s = (1 + gamma) C_cal + drift_offset, updated once "
+               "per sensing period; 0 without the tracker"),
+        Signal("drift_offset", "F", "drift tracker: the offset of the map's drift since the "
+               "calibration (c_ref o); 0 without the tracker"),
     )
 
     def __init__(self, **params):
@@ -127,6 +132,8 @@ class SelfSensingEstimatorCore(CoreBase):
         self.residual = 0.0
         self.rls_resets = 0
         self.excited = 1.0
+        self.drift_gain = 0.0
+        self.drift_offset = 0.0
         kp = p if self._frac is None else dict(p, post_filter=0)
         self.step, self._get, self._put, self._time = kernel(self, kp, self.M, self.t0)
         if self._frac is not None:
