@@ -105,9 +105,7 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     Returns (``{"estimator.c_ref": ..., "estimator.calib_a0": ...}``, summary)."""
     if calibration_ssp is None:
         calibration_ssp = (project or projects.current()).ssp("Calibration")
-    # the drift tracker changes d_hat only and is identified on this run: off while it runs
-    params = {**config, "estimator.drift_track": 0} if "estimator.drift_track" in config \
-        else dict(config)
+    params = calibration_run_parameters(config)
     if master == "cores":
         result = run_system(calibration_ssp, parameters=params, stop_time=stop_time)
     else:
@@ -118,6 +116,13 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     keys = (CALIBRATION_KEYS + (VISCO_KEYS if "visco_k" in fit else ())
             + (DRIFT_KEYS if "drift_m" in fit else ()))
     return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
+
+
+def calibration_run_parameters(config: dict) -> dict:
+    """The parameters the calibration run of ``config`` runs with: the drift tracker off (it
+    changes d_hat only, and its mechanics are identified on this run)."""
+    return {**config, "estimator.drift_track": 0} if "estimator.drift_track" in config \
+        else dict(config)
 
 
 def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:

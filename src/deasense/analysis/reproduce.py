@@ -27,7 +27,7 @@ from . import bench
 from . import device as devices
 from .accuracy import SETTLE_TIME, error_figures
 from .best import CONFIG as BEST_CONFIG
-from .best import fit_calibration_run
+from .best import calibration_run_parameters, fit_calibration_run
 from ..cosim import project as projects
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
 
@@ -159,10 +159,8 @@ def validation_job(key, common, validation_only, stops, with_traces=False):
     """Calibration run, fit, the four validation runs with that fit: Table IV of one config."""
     from ..cosim.system import run_system
     t0 = time.perf_counter()
-    # the drift tracker changes d_hat only and is identified on the calibration run: off there
-    cal_params = {**common, "estimator.drift_track": 0} if "estimator.drift_track" in common else common
     cal = run_system(projects.current().ssp("Calibration"), stop_time=stops.get("Calibration"),
-                     parameters=cal_params)
+                     parameters=calibration_run_parameters(common))
     keep = cal.time >= cal.time[0] + SETTLE_TIME
     fit, resid = fit_calibration_run(common, cal)
     out = {"key": key, "fit": fit, "fit_resid_rms": float(np.sqrt(np.mean(resid ** 2))),
