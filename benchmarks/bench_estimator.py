@@ -10,9 +10,10 @@ that call too).
 
 The best configuration (src/deasense/data/ssp/best.ssv, the estimator parameters of
 ssp/Best.ssv) is measured beside the paper's in the same process, interleaved, and the ratio
-best / paper is printed with its 3 us budget.  The mechanisms added for the non-ideal devices,
-the channel matching (``v_match_tau`` 5 us, on the best configuration: the lag device's best),
-the viscoelastic-aware map and the drift tracker (on the paper device's best,
+best / paper is printed with its 3 us budget.  The mechanisms added for the non-ideal devices
+and the stroke observer, the channel matching (``v_match_tau`` 5 us, on the best
+configuration: the lag device's best), the stroke observer (on the best configuration), the
+viscoelastic-aware map and the drift tracker (on the paper device's best,
 ``ssp/PaperDeviceBest.ssv``), are measured against the same configurations without them,
 their sum against the 3 us they may cost together.  ``--options``
 also measures each of the options those configurations are made of alone on top of the
@@ -123,6 +124,7 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     configs = {"paper": {}, "best": best_parameters()}
     # the lag device's best configuration: the best with the voltage matched to a 5 us lag
     configs["best, channel matched"] = dict(configs["best"], v_match_tau=5e-6)
+    configs["best without the observer"] = dict(configs["best"], observer=0)
     # the paper device's best: the cubic, the viscoelastic-aware map and the drift tracker;
     # without the tracker; without the tracker and the map
     configs["paper device best"] = best_parameters("paper_device_best.ssv")
@@ -168,10 +170,12 @@ def main(n: int = 20000, against: str | None = None, options: bool = False,
     us_dev = us["this", "paper device best"]
     us_notrack = us["this", "paper device best without the tracker"]
     us_nomap = us["this", "paper device best without the tracker and the map"]
-    added = (us_match - us_best) + (us_notrack - us_nomap) + (us_dev - us_notrack)
+    us_noobs = us["this", "best without the observer"]
+    added = (us_match - us_best) + (us_best - us_noobs) + (us_notrack - us_nomap) + (us_dev - us_notrack)
     print(f"paper device best (ssp/PaperDeviceBest.ssv): {us_dev:.3f} us/step, / paper "
           f"configuration {us_dev / us_core:.3f}")
-    print(f"  new mechanisms: channel matching {us_match - us_best:+.3f} us/step (on the best "
+    print(f"  new mechanisms: channel matching {us_match - us_best:+.3f} us/step and the stroke "
+          f"observer {us_best - us_noobs:+.3f} us/step (on the best "
           f"configuration), viscoelastic-aware map {us_notrack - us_nomap:+.3f} us/step and drift "
           f"tracker {us_dev - us_notrack:+.3f} us/step (on the paper device's best); together "
           f"{added:+.3f} us/step, budget {BEST_BUDGET_US:g} us: "

@@ -4,6 +4,7 @@ table and the fresh-seed comparison (results in the docs' best configuration stu
 
     python studies/best_configuration.py --options         # the options table (shipped seeds)
     python studies/best_configuration.py --compare 301 302  # paper vs best on fresh seeds
+    python studies/best_configuration.py --figure docs/figures/best_square_wave.png
 
 The shipped configuration is :data:`deasense.analysis.best.CONFIG`; the ones here are kept
 only to reproduce the study's tables.
@@ -14,7 +15,7 @@ import argparse
 import sys
 
 from deasense.analysis.accuracy import error_figures
-from deasense.analysis.best import CONFIG, fit_calibration_for, read_best
+from deasense.analysis.best import CHAIN_CONFIG, CONFIG, fit_calibration_for, read_best
 from deasense.cosim import project as projects
 from deasense.cosim.experiments import NOISE_FREE, VALIDATION
 from deasense.cosim.system import run_system
@@ -54,6 +55,10 @@ CHARGE_FIRST = {
 #: adaptive Kalman filter), kept for the comparison tables.
 BEFORE_CHARGE = {"estimator.model": 2, **_CHAIN, "estimator.v_clean_tau": 5e-3,
                  "estimator.calib_map": 1}
+
+
+#: The best configuration without the stroke observer (the RLS chain and the charge fusion).
+WITHOUT_OBSERVER = CHAIN_CONFIG
 
 
 def compare(seeds, names=None, stop_time=None):
@@ -99,7 +104,8 @@ OPTIONS = {
     "... + kf_rest_rate 5, kf_motion_floor 0.8, kf_motion 5 (the anchor's rest rate at rest)": {
         **CHARGE_FIRST, **{k: CONFIG[k] for k in ("estimator.kf_rest_rate", "estimator.kf_motion",
                                                   "estimator.kf_motion_floor")}},
-    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F, cf_motion 0 (b against the comb) = best": CONFIG,
+    "... + cf_comb_lag 0.8 ms, cf_anchor_noise 4.5e-13 F, cf_motion 0 (b against the comb; the best before the observer)": WITHOUT_OBSERVER,
+    "... + observer 1, obs_rate 15 1/s (the stroke observer) = best": CONFIG,
 }
 
 
@@ -119,8 +125,48 @@ def options_table(options=None):
         yield f"| {label} | {cells[0]} | {cells[1]} | {summary['rms_um']:.2f} um |"
 
 
+def figure(path, name="SquareWave"):
+    """The docs' figure: the stroke of one validation run (shipped seed) and the self-sensing
+    error of the paper configuration, of the best configuration's chain without the stroke
+    observer and of the best configuration (each configuration with its own calibration,
+    fitted on the calibration run; the same noise realisation for all three)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from deasense.analysis.accuracy import self_sensing_error
+    from deasense.files import atomic_path
+    ssp = projects.current().ssp_dir / f"{name}.ssp"
+    chain_calib, _ = fit_calibration_for(CHAIN_CONFIG)
+    runs = (("paper configuration", {}, "0.55", 0.6),
+            ("best chain without the stroke observer", {**CHAIN_CONFIG, **chain_calib}, "tab:blue", 0.8),
+            ("best configuration (ssp/Best.ssv)", read_best(), "tab:red", 1.2))
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 5.2), sharex=True,
+                                   gridspec_kw={"height_ratios": [1, 1.2]})
+    for label, params, colour, lw in runs:
+        r = run_system(ssp, parameters=params)
+        e = error_figures(r)
+        err, _, keep = self_sensing_error(r.time, r["plant.d"], r["estimator.d_hat"])
+        if label.startswith("paper"):
+            ax1.plot(r.time, r["plant.d"] * 1e3, "k", lw=1.2)
+        ax2.plot(r.time[keep], err, color=colour, lw=lw,
+                 label=f"{label}: RMS {e.rms:.2f} %, peak {abs(e.peak):.2f} %")
+    ax1.set_ylabel("stroke d [mm]")
+    ax1.set_title(f"{name}, shipped seed: self-sensing error of the configurations")
+    ax2.set_ylabel("d_hat - d [% of\nstroke range]")
+    ax2.set_xlabel("time [s]")
+    ax2.legend(loc="lower left", fontsize=8)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    ax2.set_xlim(0.0, r.time[-1])
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+    return path
+
+
 def main(argv=None) -> int:
-    """``python studies/best_configuration.py``: --compare SEEDS, --options."""
+    """``python studies/best_configuration.py``: --compare SEEDS, --options, --figure PNG."""
     ap = argparse.ArgumentParser(prog="studies/best_configuration.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--compare", type=int, nargs="+", metavar="SEED",
@@ -129,7 +175,13 @@ def main(argv=None) -> int:
     ap.add_argument("--options", action="store_true",
                     help="the study's comparison: each option calibrated on the calibration run, "
                          "the four validation runs (shipped seeds) with and without noise")
+    ap.add_argument("--figure", metavar="PNG",
+                    help="the docs' square-wave figure: the paper configuration, the best chain "
+                         "without the stroke observer and the best configuration")
     args = ap.parse_args(argv)
+    if args.figure:
+        print(figure(args.figure))
+        return 0
     if args.options:
         print("| option | with noise: RMS/peak per run | no noise | calibration residual RMS |")
         print("|---|---|---|---|")

@@ -7,6 +7,7 @@ import pytest
 
 from deasense.core.errors import ParameterError
 from deasense.core.estimator import SelfSensingEstimatorCore as Core
+from estimator_signals import ramp_signals
 
 TS = 50e-6
 MAP = dict(c_ref=1.2e-10, calib_a0=3.3e-3, calib_a1=5.6e-3, calib_a2=-4.3e-3, calib_a3=3.0e-3,
@@ -16,16 +17,8 @@ MECH = dict(drift_track=1, drift_m=4e-3, drift_c=0.6, drift_r0=0.015, drift_r1=0
             drift_d0=2.5e-3, drift_c_well=1.28e-10, drift_ridge=1.5e-3)
 
 
-def _signals(n=6000):
-    k = np.arange(n)
-    t = k * TS
-    v = 300.0 + 900.0 * np.clip(t / 0.2, 0.0, 1.0) + 100.0 * np.sin(2 * np.pi * 1000.0 * t)
-    i = 6e-5 * np.cos(2 * np.pi * 1000.0 * t) * (1.0 + 0.2 * np.clip(t / 0.2, 0.0, 1.0))
-    return v, i
-
-
 def test_only_d_hat_and_the_drift_outputs_change():
-    v, i = _signals()
+    v, i = ramp_signals()
     out = ("C_hat", "Rs_hat", "d_hat", "drift_gain", "drift_offset")
     plain = Core(**MAP).process(v, i, t0=0.0, outputs=out)
     core = Core(**MAP, **MECH)
@@ -42,7 +35,7 @@ def test_only_d_hat_and_the_drift_outputs_change():
 
 
 def test_state_round_trip_and_refusals():
-    v, i = _signals()
+    v, i = ramp_signals()
     p = dict(MAP, **MECH)
     whole = Core(**p).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"]
     a = Core(**p)
@@ -71,6 +64,6 @@ def test_combinations_it_cannot_run_are_refused_in_one_line(bad, name):
 
 def test_without_identified_mechanics_it_changes_nothing():
     """drift_c_well at its default (0): no period enters the fit, d_hat is the map's."""
-    v, i = _signals()
+    v, i = ramp_signals()
     plain = Core(**MAP).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"]
     assert Core(**MAP, drift_track=1).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"] == plain

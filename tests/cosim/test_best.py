@@ -3,40 +3,40 @@ nothing was tuned on.
 
 Tuning used the calibration run (amplifier.seed 1) and the 0-10 Hz sweep with its shipped
 seed (4) only (docs/BEST.md).  Here the four validation runs, full length, on the cores
-master (bit-identical to the FMUs), with seeds 301 and 302, for both configurations (201 and
-202 were looked at for the configuration before the adaptive Kalman rate, kf_rest_rate; 301
-and 302 reported the configuration before the charge fusion and the charge fusion as it first
-landed, and were not looked at while either was tuned).
+master (bit-identical to the FMUs), with seeds 701 and 702, for both configurations: they
+were first run after the stroke observer's configuration was frozen (301/302 and 401/402 had
+reported the configurations before it, and 301, 302, 401 and 402 were looked at, not tuned
+on, while the observer was prototyped).
 
-Measured (docs/BEST.md, `python -m deasense.analysis.best --compare 301 302`), best / paper:
+Measured (docs/BEST.md, `python studies/best_configuration.py --compare 701 702`), best / paper:
 
-    run            seed 301: peak  RMS     seed 302: peak  RMS
-    Sine0p5Hz                0.45  0.36              0.56  0.35
-    Sweep0to2Hz              0.43  0.38              0.59  0.38
-    Sweep0to10Hz             0.51  0.35              0.43  0.35
-    SquareWave               0.42  0.40              0.64  0.41
+    run            seed 701: peak  RMS     seed 702: peak  RMS
+    Sine0p5Hz                0.20  0.12              0.22  0.12
+    Sweep0to2Hz              0.21  0.15              0.24  0.15
+    Sweep0to10Hz             0.19  0.19              0.19  0.19
+    SquareWave               0.22  0.08              0.20  0.07
 
-The RMS target (no worse) is met on every run with room (0.35-0.41); the peak target
-(<= 0.5 on every run) on four of the eight (four of eight on seeds 401/402): the
-peaks left are noise excursions in the snap-downs at 300-350 V, where the output is the RLS
-anchor and the current channel's noise is what is left (docs/BEST.md says what bounds them,
-with numbers).  The bounds below are the measured ratios plus a modest margin, so a change
-that loses the gains fails here.
+The targets, peak <= 0.5 and the RMS no worse on every run, hold with room; on seeds 301,
+302, 401 and 402 the peaks are 0.17-0.29 and the RMS 0.07-0.19 of the paper's.  The bounds
+below are the measured ratios plus a modest margin, so a change that loses the gains fails
+here, and the peak target itself is asserted on every run.
 """
 import pytest
 
 from deasense.analysis.accuracy import error_figures
 from deasense.cosim.system import run_system
 
-SEEDS = (301, 302)
+SEEDS = (701, 702)
 
 #: per run: (largest peak ratio, largest RMS ratio) measured over SEEDS, best / paper
 BEST_RATIOS = {
-    "Sine0p5Hz": (0.56, 0.36),
-    "Sweep0to2Hz": (0.60, 0.39),
-    "Sweep0to10Hz": (0.51, 0.35),
-    "SquareWave": (0.64, 0.41),
+    "Sine0p5Hz": (0.22, 0.12),
+    "Sweep0to2Hz": (0.24, 0.15),
+    "Sweep0to10Hz": (0.19, 0.19),
+    "SquareWave": (0.22, 0.08),
 }
+#: the best configuration's target: at most half the paper configuration's peak on every run
+PEAK_TARGET = 0.5
 PEAK_MARGIN = 0.05
 RMS_MARGIN = 0.02
 
@@ -57,11 +57,19 @@ def test_shipped_best_configuration_is_current(built):
 
 def test_best_calibration_is_fitted_on_the_calibration_run(built):
     """Refitting on the calibration run gives the shipped values (nothing else was fitted)."""
-    from deasense.analysis.best import CALIBRATION_KEYS, CONFIG, fit_calibration_for, read_best
+    from deasense.analysis.best import (CALIBRATION_KEYS, CONFIG, OBSERVER_KEYS,
+                                        fit_calibration_for, read_best)
+    from deasense.core.plant.plant import DEAPlantCore
     shipped = read_best()
     calib, summary = fit_calibration_for(CONFIG, built["ssp"] / "Calibration.ssp")
-    for k in CALIBRATION_KEYS:
+    for k in CALIBRATION_KEYS + OBSERVER_KEYS:
         assert calib[f"estimator.{k}"] == pytest.approx(shipped[f"estimator.{k}"], rel=1e-9, abs=1e-15)
+    # the stroke observer's mechanics are the plant's: its moving mass, damping and the film's
+    # relaxation time, identified from the laser's stroke and the measured voltage alone
+    plant = {q.name: q.default for q in DEAPlantCore.PARAMETERS}
+    assert shipped["estimator.obs_m"] == pytest.approx(plant["mass"], rel=0.02)
+    assert shipped["estimator.obs_c"] == pytest.approx(plant["damping"], rel=0.02)
+    assert shipped["estimator.obs_tau_v"] == pytest.approx(plant["tau_v"], rel=0.02)
     # the physics map: a1 is the cone's w = 5 mm (measured 5.001 mm: the charge path's C is
     # unbiased, so c_ref is the flat membrane's C0 and nothing else bends the map)
     assert shipped["estimator.calib_a1"] == pytest.approx(5e-3, rel=0.01)
@@ -90,5 +98,5 @@ def test_best_against_the_paper_configuration_on_fresh_seeds(built, name):
         peak = abs(ours.peak) / abs(paper.peak)
         rms = ours.rms / paper.rms
         assert rms <= rms_bound + RMS_MARGIN and rms < 1.0, (seed, paper, ours)
-        assert peak <= peak_bound + PEAK_MARGIN, (seed, paper, ours)
+        assert peak <= min(peak_bound + PEAK_MARGIN, PEAK_TARGET), (seed, paper, ours)
         assert abs(ours.mean) < 0.3, ours

@@ -10,7 +10,7 @@ four validation runs in Table IV order) are fresh.
 import pytest
 
 from deasense.analysis.accuracy import error_figures
-from deasense.analysis.best import CONFIG as BEST_CONFIG
+from deasense.analysis.best import CHAIN_CONFIG
 from deasense.analysis.best import fit_calibration_for
 from deasense.analysis.reproduce import NONIDEAL, NONIDEAL_BEST
 from deasense.cosim.experiments import VALIDATION
@@ -34,6 +34,6 @@ def _table(built, common, vonly, config):
 def test_best_of_each_nonideal_device_is_not_worse_than_the_paper_configuration(built, key):
     _, common, vonly = NONIDEAL[key]
     paper = _table(built, common, vonly, {})
-    best = _table(built, common, vonly, {**BEST_CONFIG, **NONIDEAL_BEST[key]})
+    best = _table(built, common, vonly, {**CHAIN_CONFIG, **NONIDEAL_BEST[key]})
     ratios = {n: (best[n][0] / paper[n][0], best[n][1] / paper[n][1]) for n in VALIDATION}
     assert all(pk <= 1.0 and rms <= 1.0 for pk, rms in ratios.values()), ratios

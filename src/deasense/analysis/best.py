@@ -40,7 +40,7 @@ from ..cosim.sweep import run_point
 from ..cosim.system import run_system
 from .accuracy import SETTLE_TIME
 from .calibration import calibration_fingerprint
-from .calibration_fit import calibration_map, fit_drift_tracker, fit_map
+from .calibration_fit import calibration_map, fit_drift_tracker, fit_map, fit_stroke_observer
 
 #: The best configuration (the best configuration study has the comparison behind it): the paper's Table I
 #: regression form (mu 0.7, prefilter 250 us, comb M = 20), with
@@ -59,7 +59,13 @@ from .calibration_fit import calibration_map, fit_drift_tracker, fit_map
 #:   earlier (cf_comb_lag: white per period, its motion error a delay, so the offset filter
 #:   needs no extra doubt in motion: cf_motion 0), blended with the anchor below ~600 V
 #:   (cf_u0), a notch at f_e; chosen by the study's tuning;
-#: * the physics calibration map of the cone (calib_map 1).
+#: * the physics calibration map of the cone (calib_map 1);
+#: * the stroke observer (observer 1): an extended Kalman filter of the stroke on the
+#:   membrane's mechanics identified on the calibration run, driven by the measured voltage
+#:   and corrected by that map's stroke, its model trusted as a random acceleration of
+#:   obs_rate^3 obs_noise^2 (15 1/s, 31.6 um: chosen on the two tuning runs), an innovation
+#:   beyond 3 standard deviations handing over to the chain (obs_gate: a guard; on the ideal
+#:   device it never acts).
 CONFIG = {
     "estimator.model": 5,
     "estimator.mu": 0.7,
@@ -83,7 +89,19 @@ CONFIG = {
     "estimator.calib_map": 1,
     "estimator.kf_motion_floor": 0.8,
     "estimator.cf_comb_lag": 0.0008,
+    "estimator.observer": 1,
+    "estimator.obs_rate": 15.0,
+    "estimator.obs_noise": 3.16e-05,
+    "estimator.obs_gate": 3.0,
+    "estimator.obs_start": 0.01,
 }
+
+#: The best configuration's self-sensing chain: :data:`CONFIG` without the stroke observer,
+#: whose model of the mechanics holds for the ideal device (on the paper device, where the
+#: identified model puts the snap-through at another voltage than the device, it makes the
+#: peaks worse, docs/BEST.md); the non-ideal devices' best configurations build on it.
+CHAIN_CONFIG = {k: v for k, v in CONFIG.items()
+                if k != "estimator.observer" and not k.startswith("estimator.obs_")}
 
 #: The parameters a calibration fit writes.
 CALIBRATION_KEYS = ("c_ref", "calib_a0", "calib_a1", "calib_a2", "calib_a3")
@@ -92,6 +110,9 @@ VISCO_KEYS = ("visco_k", "visco_tau")
 #: and, with the drift tracker (``estimator.drift_track`` = 1), its identified mechanics
 DRIFT_KEYS = ("drift_m", "drift_c", *(f"drift_r{j}" for j in range(6)), "drift_bv", "drift_d0",
               "drift_c_well", "drift_ridge")
+#: and, with the stroke observer (``estimator.observer`` = 1), its identified mechanics
+OBSERVER_KEYS = ("obs_m", "obs_c", *(f"obs_r{j}" for j in range(8)), "obs_bv", "obs_tau_v",
+                 "obs_d0")
 
 
 #: the file name of the best configuration among the sources
@@ -114,15 +135,17 @@ def fit_calibration_for(config: dict, calibration_ssp=None, master: str = "cores
     summary = {"samples": int(resid.size), "rms_um": float(np.sqrt(np.mean(resid ** 2)) * 1e6),
                "max_um": float(np.max(np.abs(resid)) * 1e6)}
     keys = (CALIBRATION_KEYS + (VISCO_KEYS if "visco_k" in fit else ())
-            + (DRIFT_KEYS if "drift_m" in fit else ()))
+            + (DRIFT_KEYS if "drift_m" in fit else ())
+            + (OBSERVER_KEYS if "obs_m" in fit else ()))
     return {f"estimator.{k}": float(fit[k]) for k in keys}, summary
 
 
 def calibration_run_parameters(config: dict) -> dict:
-    """The parameters the calibration run of ``config`` runs with: the drift tracker off (it
-    changes d_hat only, and its mechanics are identified on this run)."""
-    return {**config, "estimator.drift_track": 0} if "estimator.drift_track" in config \
-        else dict(config)
+    """The parameters the calibration run of ``config`` runs with: the drift tracker and the
+    stroke observer off (they change d_hat only, and their mechanics are identified on this
+    run)."""
+    off = {k: 0 for k in ("estimator.drift_track", "estimator.observer") if k in config}
+    return {**config, **off}
 
 
 def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
@@ -133,9 +156,11 @@ def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
     keep = result.time >= result.time[0] + SETTLE_TIME
     visco = float(config.get("estimator.visco_tau", 0.0)) > 0.0
     T_s = float(config.get("estimator.T_s", 50e-6))
-    if visco and not np.allclose(np.diff(result.time[:3]), T_s, rtol=1e-6, atol=0.0):
-        raise ValueError("the viscoelastic-aware map is identified on every sample of the "
-                         f"calibration run; it was recorded every {result.time[1] - result.time[0]!r} s")
+    observer = bool(int(config.get("estimator.observer", 0)))
+    if (visco or observer) and not np.allclose(np.diff(result.time[:3]), T_s, rtol=1e-6, atol=0.0):
+        what = "viscoelastic-aware map" if visco else "stroke observer's mechanics"
+        raise ValueError(f"the {what} is identified on every sample of the calibration run; it "
+                         f"was recorded every {result.time[1] - result.time[0]!r} s")
     fit, c_map = fit_map(result["estimator.C_hat"], result["plant.d"], keep,
                          int(config.get("estimator.calib_map", 0)), visco, T_s)
     if int(config.get("estimator.drift_track", 0)):
@@ -148,6 +173,11 @@ def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
             float(config.get("estimator.drift_fc", defaults["drift_fc"])),
             float(config.get("estimator.drift_start", defaults["drift_start"])),
             warm_samples(T_s) + 1))
+    if observer:
+        fit.update(fit_stroke_observer(
+            result["plant.d"], result["amplifier.v_meas"], result["amplifier.i_meas"],
+            result["estimator.Rs_hat"], keep, fit, int(config.get("estimator.calib_map", 0)),
+            T_s))
     return fit, calibration_map(fit)(c_map[keep]) - result["plant.d"][keep]
 
 

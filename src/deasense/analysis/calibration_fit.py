@@ -260,3 +260,89 @@ def fit_drift_tracker(C_s, v, d, keep, fit: dict, T_s: float, M: int, fc: float 
     out.update({"drift_bv": float(theta[-1]), "drift_d0": d0, "drift_c_well": c_well,
                 "drift_ridge": float(DRIFT_RIDGE * np.var(F[sel]))})
     return out
+
+
+#: the corner frequency [Hz] of the state-variable filter through which the stroke
+#: observer's mechanics are fitted (every term alike: no signal is differentiated)
+OBSERVER_FC = 30.0
+#: the samples the observer's fit leaves out after the settling time (the filter's start)
+OBSERVER_SKIP = 0.05
+
+
+def map_slope(d, fit: dict, calib_map: int) -> np.ndarray:
+    """dC/dd [F/m] of the calibration map ``fit`` at the strokes ``d``: the map inverted by
+    Newton's method, its argument's capacitance differentiated (as the stroke observer does
+    sample by sample)."""
+    cref, a0, a1, a2, a3 = (fit[k] for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2",
+                                             "calib_a3"))
+    d = np.asarray(d, dtype=float)
+    x = (d - a0) / a1
+    for _ in range(50):
+        mp = a1 + x * (2.0 * a2 + 3.0 * a3 * x)
+        x = x + (d - (a0 + x * (a1 + x * (a2 + x * a3)))) / mp
+    mp = a1 + x * (2.0 * a2 + 3.0 * a3 * x)
+    if not np.all(mp > 0.0):
+        raise ParameterError("the calibration map does not rise with C over the calibration "
+                             "run's strokes: the stroke observer cannot take its slope")
+    return (2.0 * cref * x if calib_map == 1 else cref) / mp
+
+
+def fit_stroke_observer(d, v, i, Rs_hat, keep, fit: dict, calib_map: int, T_s: float,
+                        fc: float = OBSERVER_FC) -> dict:
+    """The stroke observer's mechanics identified on a calibration run's records (row k: the
+    outputs after the sample of row k - 1, as the co-simulation records them).
+
+    ``d`` the laser's stroke, ``v``, ``i`` the measured voltage and current, ``Rs_hat`` the
+    estimator's series resistance, ``keep`` the samples after the settling time, ``fit`` the
+    calibration map (``calib_map``) fitted on the same run.  The force is the one the observer
+    computes, F_el = v_C^2 / 2 map_slope(d) with v_C = v - Rs_hat i as the observer sees it,
+    and the least-squares fit of
+
+        LP[m d'' + c d' + R(d) + b_v d (d^2 - e_v)] = LP[F_el]
+
+    (LP the state-variable filter at ``fc``, applied to every term) gives m, c, R's eight
+    coefficients and b_v; the film's relaxation time is the one of least residual
+    (a bounded scalar search).  Returns the observer's parameters, without the
+    ``estimator.`` prefix.
+    """
+    from scipy.optimize import minimize_scalar
+    from ..core.estimator.stroke_observer import D_SCALE, R_TERMS
+    d = np.asarray(d, dtype=float)
+    v, i, Rs_hat = (np.asarray(a, dtype=float) for a in (v, i, Rs_hat))
+    vc = np.empty_like(d)
+    vc[0] = v[0]
+    vc[1:] = v[:-1] - Rs_hat[1:] * i[:-1]
+    F = state_variable_filter(0.5 * vc * vc * map_slope(d, fit, calib_map), fc, T_s)[0]
+    _, vel, acc = state_variable_filter(d, fc, T_s)
+    t = np.arange(d.size) * T_s
+    sel = np.asarray(keep, dtype=bool) & (t >= t[np.argmax(keep)] + OBSERVER_SKIP)
+    if sel.sum() < 100 * (R_TERMS + 3):
+        raise ValueError(f"the calibration run has {int(sel.sum())} samples for the stroke "
+                         f"observer's fit; it needs {100 * (R_TERMS + 3)}")
+    d0 = float(d[sel].mean())
+    dn = (d - d0) / D_SCALE
+    base = [acc, vel] + [state_variable_filter(dn ** j, fc, T_s)[0] for j in range(R_TERMS)]
+    e = d * d
+
+    def solve(tau):
+        # e_v as the observer has it: the strain low-passed up to the sample before
+        from scipy.signal import lfilter
+        a = T_s / tau
+        ev = np.empty_like(e)
+        ev[0] = e[0]
+        ev[1:] = lfilter([a], [1.0, a - 1.0], e[:-1], zi=[(1.0 - a) * e[0]])[0]
+        A = np.array(base + [state_variable_filter(d * (e - ev), fc, T_s)[0]]).T[sel]
+        theta, *_ = np.linalg.lstsq(A, F[sel], rcond=None)
+        return theta, float(np.sqrt(np.mean((F[sel] - A @ theta) ** 2)))
+
+    best = minimize_scalar(lambda lt: solve(10.0 ** lt)[1], bounds=(np.log10(max(20.0 * T_s, 1e-3)), 1.0),
+                           method="bounded", options={"xatol": 1e-3})
+    tau = float(10.0 ** best.x)
+    theta, _ = solve(tau)
+    if not theta[0] > 0.0:
+        raise ValueError(f"the stroke observer's fit gives a moving mass of {theta[0]!r} kg: the "
+                         f"calibration run does not excite the mechanics")
+    out = {"obs_m": float(theta[0]), "obs_c": float(theta[1])}
+    out.update({f"obs_r{j}": float(theta[2 + j]) for j in range(R_TERMS)})
+    out.update({"obs_bv": float(theta[-1]), "obs_tau_v": tau, "obs_d0": d0})
+    return out

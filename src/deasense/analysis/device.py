@@ -32,7 +32,7 @@ from pathlib import Path
 from ..cosim import project as projects
 from ..cosim import ssp as sspfile
 from ..cosim.packaging import SHIPPED_SETS
-from .best import CONFIG as IDEAL_BEST_CONFIG
+from .best import CHAIN_CONFIG
 from .best import fit_calibration_for, write_estimator_set
 from .calibration import calibration_fingerprint
 
@@ -45,14 +45,15 @@ CALIBRATION_FILE = "paper_device_calibration.ssv"
 BEST_FILE = "paper_device_best.ssv"
 SHIPPED = {k: v for k, v in SHIPPED_SETS.items() if k != "best.ssv"}
 
-#: The best configuration on the paper device: the ideal device's best configuration
-#: (:data:`deasense.analysis.best.CONFIG`) with the paper's cubic instead of the physics map
+#: The best configuration on the paper device: the ideal device's best self-sensing chain
+#: (:data:`deasense.analysis.best.CHAIN_CONFIG`: its best configuration without the stroke
+#: observer, whose identified model misplaces this device's snap-throughs) with the paper's cubic instead of the physics map
 #: of the cone (the drifted map is no longer the cone's; measured, the cubic is the better
 #: of the two on every run) and the viscoelastic-aware map (``visco_tau`` > 0: the device's C
 #: relaxes with the film; its calibration identifies visco_k and visco_tau) and the drift
 #: tracker (``drift_track`` = 1: the session drift re-anchored on the membrane's mechanics,
 #: identified on the calibration run), calibrated on the paper device's calibration run.
-BEST_CONFIG = {**IDEAL_BEST_CONFIG, "estimator.calib_map": 0, "estimator.visco_tau": 0.05,
+BEST_CONFIG = {**CHAIN_CONFIG, "estimator.calib_map": 0, "estimator.visco_tau": 0.05,
                "estimator.drift_track": 1}
 
 #: what each configuration's calibration file is

@@ -26,7 +26,7 @@ from ..files import atomic_write
 from . import bench
 from . import device as devices
 from .accuracy import SETTLE_TIME, error_figures
-from .best import CONFIG as BEST_CONFIG
+from .best import CHAIN_CONFIG
 from .best import calibration_run_parameters, fit_calibration_run
 from ..cosim import project as projects
 from ..cosim.experiments import BENCH_MECHANICAL, BENCH_SENSING, EXPERIMENTS, NOISE_FREE, VALIDATION
@@ -49,7 +49,8 @@ NONIDEAL = {
 
 
 #: The best configuration of each single non-ideality's device: options on top of the ideal
-#: device's best configuration (:data:`deasense.analysis.best.CONFIG`), each calibrated on that
+#: device's best self-sensing chain (:data:`deasense.analysis.best.CHAIN_CONFIG`, the best
+#: configuration without the stroke observer), each calibrated on that
 #: device's calibration run.  The physics map of the cone does not fit a thinning or drifting
 #: C (the cubic does); a C that relaxes with the film is read through the viscoelastic-aware
 #: map (``visco_tau`` > 0 turns it on; the calibration identifies visco_k and visco_tau); a
@@ -229,7 +230,7 @@ def reproduce(out: Path, quick: bool = False, workers=None, log=print) -> dict:
         val_specs.append((key, common, {}, stops, False))
     # the best configuration of each device (its own calibration on that device)
     for key, (_, common, vonly) in NONIDEAL.items():
-        val_specs.append((f"{key}_best", {**common, **BEST_CONFIG, **NONIDEAL_BEST[key]}, vonly,
+        val_specs.append((f"{key}_best", {**common, **CHAIN_CONFIG, **NONIDEAL_BEST[key]}, vonly,
                           stops, False))
     val_specs.append(("paper_device_best", {**dev, **devices.BEST_CONFIG}, {}, stops, False))
     clean_specs = [(1.0, fe, 1.0, 0.15 if quick else None, False) for fe in BENCH_SENSING]

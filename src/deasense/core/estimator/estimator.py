@@ -17,7 +17,10 @@ Per sample (v_k, i_k):
    (``calib_map`` = 1) the physics map of the cone; with ``visco_tau`` > 0
    (:mod:`.viscoelastic_map`) of the static capacitance, C_hat without its viscoelastic part;
    with ``drift_track`` = 1 (:mod:`.drift_tracker`) of that capacitance corrected for a drift
-   of the map since the calibration, re-anchored on the membrane's mechanics.
+   of the map since the calibration, re-anchored on the membrane's mechanics;
+6. with ``observer`` = 1 (:mod:`.stroke_observer`), d_hat the stroke of an extended Kalman
+   filter on the membrane's mechanics, driven by the measured voltage and corrected by the
+   stroke of step 5.
 
 Ahead of step 1, with ``v_match_tau`` > 0 (:mod:`.channel_match`), the voltage samples are
 low-passed like a lagging current channel.
@@ -62,6 +65,7 @@ from .models import N_PARAMS
 from .parameters import PARAMETERS, POST_FILTERS, check_combination
 from .post_filter import fractional_comb
 from .rc_series import rc_series_kernel
+from .stroke_observer import stroke_observer
 from .viscoelastic_map import viscoelastic_map
 
 __all__ = ["SelfSensingEstimatorCore", "POST_FILTERS"]
@@ -151,6 +155,10 @@ class SelfSensingEstimatorCore(CoreBase):
         if p["drift_track"]:
             # the map of the drift-corrected static capacitance
             self.step, self._get, self._put = drift_tracker(
+                self, p, (self.step, self._get, self._put), self.M)
+        if p["observer"]:
+            # the mechanics' prediction corrected by the map's stroke
+            self.step, self._get, self._put = stroke_observer(
                 self, p, (self.step, self._get, self._put), self.M)
         if p["v_match_tau"] > 0.0:
             # outermost: every path reads the matched voltage

@@ -151,6 +151,35 @@ PARAMETERS = (
           -1.0, 1.0),
     Param("drift_ridge", 1.0, "N2", "drift tracker: ridge of the least-squares fit towards no "
           "drift (identified as 10 times the calibration's mean square force)", 1e-30, 1e30),
+    Param("observer", 0, "", "stroke observer: 1 makes d_hat the estimate of an extended "
+          "Kalman filter of the stroke on the membrane's mechanics identified on the "
+          "calibration run, driven by the measured voltage and corrected by the chain's d_hat "
+          "(docs/BEST.md); 0 off (the paper)", 0, 1, integer=True, choices={0: "off", 1: "on"}),
+    Param("obs_rate", 15.0, "1/s", "stroke observer: the model's error is a random "
+          "acceleration of the spectral density obs_rate^3 obs_noise^2 (smaller trusts the "
+          "model more)", 1e-3, 1e6),
+    Param("obs_noise", 31.6e-6, "m", "stroke observer: the RMS error of the chain's d_hat at "
+          "each correction (once per sensing period), as the filter assumes it (with obs_rate "
+          "it sets the gains; alone, the initial uncertainty)", 1e-12, 1.0),
+    Param("obs_gate", 3.0, "", "stroke observer: a correction whose innovation exceeds this "
+          "many standard deviations of its predicted spread scales the covariance up to match "
+          "it (the model is off: the chain takes over until the model agrees again); 0 "
+          "disables it", 0.0, 1e3),
+    Param("obs_start", 0.01, "s", "stroke observer: it starts this long after the first sample "
+          "(and after each hold of the excitation monitor) from the chain's d_hat", 0.0, 1e6),
+    Param("obs_m", 1.0, "kg", "stroke observer: the mechanics' moving mass (identified)",
+          1e-9, 1e3),
+    Param("obs_c", 0.0, "N.s/m", "stroke observer: the mechanics' damping (identified)",
+          -1e6, 1e6),
+    *(Param(f"obs_r{j}", 0.0, "N", f"stroke observer: the restoring force R(d), coefficient "
+            f"of ((d - obs_d0) / 1 mm)^{j} (identified)", -1e6, 1e6) for j in range(8)),
+    Param("obs_bv", 0.0, "N/m3", "stroke observer: the film's viscoelastic force "
+          "b_v d (d^2 - e_v), e_v the strain d^2 low-passed over obs_tau_v (identified)",
+          -1e15, 1e15),
+    Param("obs_tau_v", 0.05, "s", "stroke observer: the film's relaxation time (identified)",
+          1e-6, 1e4),
+    Param("obs_d0", 0.0, "m", "stroke observer: the stroke R(d) is centred on (identified)",
+          -1.0, 1.0),
     Param("rls_form", FORM_BOUNDED, "", "RLS form: 0 plain eq. (12); 1 bounded covariance "
           "(trace(P)/n <= p_max; identical to (12) under excitation, finite without it)",
           0, 1, integer=True, choices=FORMS),
@@ -256,6 +285,13 @@ def check_combination(p: dict) -> tuple[int, float | None]:
         if not p["drift_fc"] * M * p["T_s"] < 0.25:
             raise ParameterError(f"parameter drift_fc = {p['drift_fc']!r} Hz must be below a "
                                  f"quarter of the sensing rate, {0.25 / (M * p['T_s']):.6g} Hz")
+    if p["observer"]:
+        if p["obs_tau_v"] < p["T_s"]:
+            raise ParameterError(f"parameter obs_tau_v = {p['obs_tau_v']!r} s must be at least "
+                                 f"T_s = {p['T_s']!r} s")
+        if not p["calib_a1"] > 0.0:
+            raise ParameterError(f"parameter observer = 1 needs a calibrated map rising with C "
+                                 f"(calib_a1 > 0), got calib_a1 = {p['calib_a1']!r} m")
     if p["post_filter"] == 3 and frac is not None:
         raise ParameterError(f"parameter post_filter = 3 (comb + Kalman filter) needs an integer "
                              f"M = 1/(T_s f_e), got {m:.9g}; use the comb (1)")
