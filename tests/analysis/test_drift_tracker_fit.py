@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 from deasense.analysis.calibration_fit import (drift_blocks, fit_calibration, fit_drift_tracker,
                                                state_variable_filter)
 from deasense.core.estimator.drift_tracker import drift_tracker
+from deasense.core.estimator.viscoelastic_map import viscoelastic_map
 
 TS, M = 50e-6, 20
 C0, W2 = 8.4e-11, 25e-6                     # the cone: C = C0 (1 + d^2 / w^2)
@@ -87,17 +88,22 @@ def test_the_calibration_identifies_the_mechanics():
 
 
 def _track(p, fit, cs, v, excited=None):
-    core = SimpleNamespace(C_hat=0.0, d_hat=0.0, excited=1.0, C_static=None)
+    """The estimator's own stages: the viscoelastic-aware map (visco_k 0: C_s is the chain's C,
+    which the fake kernel gives) inside the drift tracker, as the estimator stacks them."""
+    core = SimpleNamespace(C_hat=0.0, d_hat=0.0, excited=1.0, C_static=None, drift_gain=0.0,
+                           drift_offset=0.0)
     pars = dict(p, **{k: fit[k] for k in ("c_ref", "calib_a0", "calib_a1", "calib_a2",
                                           "calib_a3")},
-                visco_tau=fit["visco_tau"], T_s=TS, drift_fc=30.0, drift_start=0.01)
+                visco_tau=fit["visco_tau"], visco_k=0.0, calib_map=0, drift_track=1,
+                C_init=float(cs[0]), T_s=TS, drift_fc=30.0, drift_start=0.01)
     it = iter(range(cs.size))
 
     def kstep(t, h, vv, i):
         j = next(it)
-        core.C_static = cs[j]
+        core.C_hat = cs[j]
         core.excited = 1.0 if excited is None else excited[j]
-    step, get, put = drift_tracker(core, pars, (kstep, dict, lambda st: None), M)
+    mapped = viscoelastic_map(core, pars, (kstep, dict, lambda st: None))
+    step, get, put = drift_tracker(core, pars, mapped, M)
     d_hat = np.empty(cs.size)
     for j in range(cs.size):
         step(j * TS, TS, v[j], 0.0)

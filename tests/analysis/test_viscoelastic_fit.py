@@ -33,7 +33,7 @@ def test_vectorised_static_capacitance_is_the_estimators_recursion():
     rng = np.random.default_rng(7)
     c = 1.1e-10 * (1.0 + 0.3 * np.cumsum(rng.standard_normal(5000)) / 70.0)
     p = dict(visco_k=K, visco_tau=TAU, T_s=TS, C_init=1e-10, c_ref=1e-10, calib_a0=0.0,
-             calib_a1=1.0, calib_a2=0.0, calib_a3=0.0, calib_map=0)
+             calib_a1=1.0, calib_a2=0.0, calib_a3=0.0, calib_map=0, drift_track=0)
     core = SimpleNamespace(C_hat=0.0, d_hat=0.0, excited=1.0)
     it = iter(c)
 

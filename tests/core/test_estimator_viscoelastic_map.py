@@ -17,7 +17,7 @@ TS = 50e-6
 K, TAU = -0.04, 0.05
 MAP = dict(c_ref=1.2e-10, calib_a0=3.3e-3, calib_a1=5.6e-3, calib_a2=-4.3e-3, calib_a3=3.0e-3,
            calib_map=0)
-P = dict(MAP, visco_k=K, visco_tau=TAU, T_s=TS, C_init=1e-10)
+P = dict(MAP, visco_k=K, visco_tau=TAU, T_s=TS, C_init=1e-10, drift_track=0)
 
 
 def _static(t):

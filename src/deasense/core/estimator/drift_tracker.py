@@ -27,13 +27,14 @@ The estimates are the outputs ``drift_gain`` (gamma) and ``drift_offset`` (c_ref
 
 Block rate: the tracker averages C_s and v^2 over one sensing period (M samples: the mean
 force of the sensing sine included) and updates once per period; every sample gets the map
-of its C_s corrected by the estimate of the last period.  While the excitation monitor holds
+of its C_s corrected by the estimate of the last period (the viscoelastic-aware map applies
+the correction, reading the estimates from the outputs).  While the excitation monitor holds
 the estimates (``excited`` = 0) the tracker stands and ``d_hat`` keeps its last good value.
 The mechanics' parameters are identified on the calibration run
 (:func:`deasense.analysis.calibration_fit.fit_drift_tracker`).
 
-Per sample: three additions and the corrected cubic; per sensing period about a hundred
-products.  Standard library only: this module runs inside the estimator FMU.
+Per sample: two additions here, the correction in the map; per sensing period about a
+hundred products.  Standard library only: this module runs inside the estimator FMU.
 """
 from __future__ import annotations
 
@@ -68,7 +69,8 @@ def svf_coefficients(fc: float, T: float) -> tuple:
 
 def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
     """Wrap a kernel whose innermost map stage is the viscoelastic-aware map (it leaves the
-    static capacitance in ``core.C_static``): d_hat is the map of the drift-corrected C_s."""
+    static capacitance in ``core.C_static`` and maps C_s corrected by ``core.drift_gain`` and
+    ``core.drift_offset``, the estimates this stage keeps there)."""
     kstep, kget, kput = kernel
     cref, a0, a1, a2, a3 = p["c_ref"], p["calib_a0"], p["calib_a1"], p["calib_a2"], p["calib_a3"]
     m_, c_ = p["drift_m"], p["drift_c"]
@@ -83,12 +85,16 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
     start_blocks = max(0, int(math.ceil(p["drift_start"] / T - 1e-9)))
     inv_m = 1.0 / M
     irc = 1.0 / cref
-    # state: the sums of the running period, the estimates, the filters, the LS sums
-    st = {"sx": 0.0, "su": 0.0, "j": 0, "k": 0, "g": 0.0, "o": 0.0, "ev": 0.0,
-          "x": [0.0] * (2 * N_FILTERS), "S": [0.0] * 5}
+    # state: the sums of the running period and its samples, the periods seen, the offset o
+    # (the gain is core.drift_gain, the offset's output c_ref o), e_v, the filters, the LS sums
+    sx = su = o = ev = 0.0
+    j = nk = 0
+    xs = [0.0] * (2 * N_FILTERS)
+    S = [0.0] * 5
 
     def block(cb, ub):
-        k = st["k"]
+        nonlocal nk, o, ev
+        k = nk
         xx = cb * irc - 1.0
         dh = a0 + xx * (a1 + xx * (a2 + xx * a3))
         d1 = (a1 + xx * (2.0 * a2 + 3.0 * a3 * xx)) * irc      # map'(C)  [m/F]
@@ -97,8 +103,8 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
             return
         e = dh * dh
         if k == 0:
-            st["ev"] = e
-        ev = st["ev"] = st["ev"] + av * (e - st["ev"])
+            ev = e
+        ev = ev + av * (e - ev)
         dn = (dh - d0) / D_SCALE
         R = r[5]
         for j in (4, 3, 2, 1, 0):
@@ -111,7 +117,7 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
         q = 0.5 * ub * d2 / (d1 * d1)
         bg, bo = -d1 * cb, -d1 * cref
         u = (dh, R + bv * dh * (e - ev) - f0, bg, Rp * bg - f0 - q * cb, bo, Rp * bo - q * cref)
-        x = st["x"]
+        x = xs
         out = [0.0] * N_FILTERS
         acc = [0.0] * N_FILTERS
         for f in range(N_FILTERS):
@@ -128,9 +134,8 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
         y = acc[0] + out[1]
         pg = acc[2] + out[3]
         po = acc[4] + out[5]
-        st["k"] = k + 1
+        nk = k + 1
         if cb < cw and k >= start_blocks:
-            S = st["S"]
             S[0] += pg * pg
             S[1] += pg * po
             S[2] += po * po
@@ -140,34 +145,33 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
             det = sgg * soo - sgo * sgo
             if not det > 0.0:
                 return
-            st["g"] = core.drift_gain = -(soo * S[3] - sgo * S[4]) / det
-            st["o"] = -(sgg * S[4] - sgo * S[3]) / det
-            core.drift_offset = cref * st["o"]
+            core.drift_gain = -(soo * S[3] - sgo * S[4]) / det
+            o = -(sgg * S[4] - sgo * S[3]) / det
+            core.drift_offset = cref * o
 
     def step(t, h, v, i):
+        nonlocal sx, su, j
         kstep(t, h, v, i)           # raises before any change on a refused sample
         if not core.excited:        # held: d_hat keeps its last good value, the tracker stands
             return
         x = core.C_static
         if x is None:               # the viscoelastic-aware map is still warming up
             return
-        st["sx"] += x
-        st["su"] += v * v
-        st["j"] += 1
-        u = (x - cref * st["o"]) / (1.0 + st["g"]) / cref - 1.0   # as the map: x / c_ref - 1
-        core.d_hat = a0 + u * (a1 + u * (a2 + u * a3))
-        if st["j"] == M:
-            block(st["sx"] * inv_m, st["su"] * inv_m)
-            st["sx"] = st["su"] = 0.0
-            st["j"] = 0
+        sx += x
+        su += v * v
+        j += 1
+        if j == M:
+            block(sx * inv_m, su * inv_m)
+            sx = su = 0.0
+            j = 0
 
     def get():
         s = kget()
-        s["drift_tracker"] = [st["sx"], st["su"], st["j"], st["k"], st["g"], st["o"], st["ev"],
-                              *st["x"], *st["S"]]
+        s["drift_tracker"] = [sx, su, j, nk, core.drift_gain, o, ev, *xs, *S]
         return s
 
     def put(s):
+        nonlocal sx, su, j, nk, o, ev
         vs = [float(y) for y in s["drift_tracker"]]
         n = 7 + 2 * N_FILTERS + 5
         if len(vs) != n or not all(math.isfinite(y) for y in vs) or not 0 <= vs[2] < M \
@@ -175,10 +179,10 @@ def drift_tracker(core, p: dict, kernel: tuple, M: int) -> tuple:
             raise ValueError(f"drift_tracker state {s['drift_tracker']!r} is not {n} finite "
                              f"numbers with 0 <= samples < {M}")
         kput(s)
-        st["sx"], st["su"], st["j"], st["k"] = vs[0], vs[1], int(vs[2]), int(vs[3])
-        st["g"], st["o"], st["ev"] = vs[4], vs[5], vs[6]
-        core.drift_gain, core.drift_offset = st["g"], cref * st["o"]
-        st["x"] = vs[7:7 + 2 * N_FILTERS]
-        st["S"] = vs[7 + 2 * N_FILTERS:]
+        sx, su, j, nk = vs[0], vs[1], int(vs[2]), int(vs[3])
+        o, ev = vs[5], vs[6]
+        core.drift_gain, core.drift_offset = vs[4], cref * o
+        xs[:] = vs[7:7 + 2 * N_FILTERS]
+        S[:] = vs[7 + 2 * N_FILTERS:]
 
     return step, get, put

@@ -15,7 +15,10 @@ inverted sample by sample with the low-pass of the last sample (explicit: T_s <<
 
     C_s,k = (C_hat,k + k LP_{k-1}) / (1 + k),   LP_k = LP_{k-1} + (T_s / tau)(C_s,k - LP_{k-1}),
 
-and ``d_hat`` = map(C_s); ``C_hat`` stays the capacitance estimate.  (k, tau) are identified on
+and ``d_hat`` = map(C_s); ``C_hat`` stays the capacitance estimate.  With the drift tracker
+(``drift_track`` = 1, :mod:`.drift_tracker`, which wraps this stage and reads C_s in
+``core.C_static``) the map reads C_s corrected by the tracker's last estimates, the outputs
+``drift_gain`` and ``drift_offset``: (C_s - drift_offset) / (1 + drift_gain).  (k, tau) are identified on
 the calibration run with the map (:func:`deasense.analysis.calibration_fit.fit_viscoelastic_map`:
 the pair whose refitted map leaves the smallest residual there).  For the first
 ``WARM_TIME`` the low-pass follows C_hat (the RLS is still converging from C_init); while the
@@ -53,6 +56,7 @@ def viscoelastic_map(core, p: dict, kernel: tuple) -> tuple:
     n = 0                           # samples seen, up to nwarm
 
     cubic = p["calib_map"] == 0
+    tracked = bool(p["drift_track"])
     core.C_static = None            # C_s of the last sample, for the drift tracker
 
     def step(t, h, v, i):
@@ -69,7 +73,10 @@ def viscoelastic_map(core, p: dict, kernel: tuple) -> tuple:
         x = (c + k * lp) * ik
         lp += a * (x - lp)
         core.C_static = x
-        if cubic:                   # the paper's cubic written out (a call costs ~0.1 us)
+        if tracked:                 # the drift tracker's correction (it needs the cubic)
+            u = (x - core.drift_offset) / (1.0 + core.drift_gain) / cref - 1.0
+            core.d_hat = a0 + u * (a1 + u * (a2 + u * a3))
+        elif cubic:                 # the paper's cubic written out (a call costs ~0.1 us)
             u = x / cref - 1.0
             core.d_hat = a0 + u * (a1 + u * (a2 + u * a3))
         else:
