@@ -89,3 +89,22 @@ def test_the_cubic_map_runs_and_stays_finite():
     plain = np.array(Core(**cubic).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"])
     obs = np.array(Core(**cubic, **MECH).process(v, i, t0=0.0, outputs=("d_hat",))["d_hat"])
     assert np.all(np.isfinite(obs)) and np.any(obs != plain)
+
+
+def test_a_covariance_that_lost_its_sign_starts_the_observer_again():
+    """A state whose covariance is negative (as rounding could leave it) is not divided by:
+    the next correction starts the observer again at the chain's stroke, no exception."""
+    v, i = ramp_signals()
+    p = dict(MAP, **MECH)
+    a = Core(**p)
+    a.process(v[:3339], i[:3339], t0=0.0, outputs=())
+    st = a.get_state()
+    obs = list(st["kernel"]["stroke_observer"])
+    assert obs[1] == 19                   # the next sample ends a sensing period
+    obs[8:11] = [-1.0, 0.0, 0.0]          # P11, P12, P22
+    st["kernel"]["stroke_observer"] = obs
+    a.set_state(st)
+    a.process(v[3339:3340], i[3339:3340], outputs=())
+    after = a.get_state()["kernel"]["stroke_observer"]
+    assert after[8:11] == [MECH.get("obs_noise", 31.6e-6) ** 2, 0.0, 0.01 ** 2]
+    assert np.isfinite(a.d_hat) and after[3] == a.d_hat

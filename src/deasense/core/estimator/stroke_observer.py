@@ -137,8 +137,12 @@ def stroke_observer(core, p: dict, kernel: tuple, M: int) -> tuple:
             P11 = A + h * B + q11
             P12 = C + h * D + q12
             P22 = ad * C + fu * D + q22
+        den = P11 + rn
+        if not den > 0.0:           # a covariance that lost its sign (or the numbers)
+            restart_at(y)
+            return
         err = y - d
-        s = 1.0 / (P11 + rn)
+        s = 1.0 / den
         lam = err * err * s
         if lam > g2:                # an innovation the covariance cannot explain: the model
             lam /= g2               # is off (a snap it predicts late or early); the covariance
