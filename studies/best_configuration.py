@@ -5,6 +5,7 @@ table and the fresh-seed comparison (results in the docs' best configuration stu
     python studies/best_configuration.py --options         # the options table (shipped seeds)
     python studies/best_configuration.py --compare 301 302  # paper vs best on fresh seeds
     python studies/best_configuration.py --figure docs/figures/best_square_wave.png
+    python studies/best_configuration.py --observer   # the stroke observer's section (~10 min)
 
 The shipped configuration is :data:`deasense.analysis.best.CONFIG`; the ones here are kept
 only to reproduce the study's tables.
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 
 from deasense.analysis.accuracy import error_figures
 from deasense.analysis.best import CHAIN_CONFIG, CONFIG, fit_calibration_for, read_best
@@ -165,8 +168,81 @@ def figure(path, name="SquareWave"):
     return path
 
 
+#: the observer's parameters of :data:`CONFIG` (the options; its mechanics are fitted)
+OBSERVER = {k: v for k, v in CONFIG.items() if k not in CHAIN_CONFIG}
+
+
+def _figures(config, names, extra=None, record=None):
+    """Each run of ``names`` (shipped seeds) with ``config`` and its own calibration."""
+    calib, _ = fit_calibration_for(config)
+    ssp_dir = projects.current().ssp_dir
+    return {n: run_system(ssp_dir / f"{n}.ssp", parameters={**config, **calib, **(extra or {})},
+                          record=record) for n in names}
+
+
+def _cells(results):
+    return " ".join(f"{e.rms:.3f}/{abs(e.peak):.3f}"
+                    for e in (error_figures(r) for r in results.values()))
+
+
+def observer_checks():
+    """Yield the lines behind docs/BEST.md's "The stroke observer" and "What bounds it"
+    (cores master, shipped seeds, each configuration with its own calibration)."""
+    from deasense.analysis import device
+    from deasense.analysis.accuracy import self_sensing_error
+    from deasense.core.estimator import stroke_observer
+    tuning = ("Calibration", "Sweep0to10Hz")
+    yield "obs_rate: calibration run | Sweep0to10Hz, RMS/peak [%]; peak sum"
+    for rate in (10.0, 12.5, 15.0, 18.0, 21.5, 30.0):
+        res = _figures({**CONFIG, "estimator.obs_rate": rate}, tuning)
+        peaks = sum(abs(error_figures(r).peak) for r in res.values())
+        yield f"  {rate:5g} 1/s: {_cells(res)}; {peaks:.3f}"
+    map_keys = {"estimator.calib_map": 1}
+    chains = {
+        "the paper's chain + physics map": map_keys,
+        "high-pass + fixed-rate Kalman filter + physics map": {
+            "estimator.tau_hp": 1.59e-3, "estimator.post_filter": 3, "estimator.kf_rate": 241.0,
+            "estimator.kf_lead": 0.8e-3, **map_keys},
+        "the charge fusion's anchor alone": {
+            k: v for k, v in CHAIN_CONFIG.items()
+            if not k.startswith("estimator.cf_") and k != "estimator.charge_fusion"},
+    }
+    yield "the observer on other chains, Table IV's runs, RMS/peak [%]:"
+    for label, chain in chains.items():
+        yield f"  {label}: {_cells(_figures({**chain, **OBSERVER}, VALIDATION))}"
+    dev = device.read_device()
+    yield "the paper device, its best with the observer, peaks [%] (without it: deasense table --device paper --config best):"
+    for gate in (0.0, 3.0):
+        res = _figures({**dev, **device.BEST_CONFIG, **OBSERVER, "estimator.obs_gate": gate},
+                       VALIDATION)
+        yield f"  obs_gate {gate:g}: " + " / ".join(f"{abs(error_figures(r).peak):.2f}"
+                                                    for r in res.values())
+    yield ("without measurement noise: peak [%] at t [s], |d'| [mm/s], v_out [V]; RMS in "
+           "motion (|d'| > 20 mm/s) / at rest [%]")
+    record = ["plant.d", "estimator.d_hat", "plant.velocity", "amplifier.v_out"]
+    rows = (("best", CONFIG, None), ("chain without the observer", CHAIN_CONFIG, None),
+            ("best, 4 steps per period", CONFIG, 4), ("best, 8 steps per period", CONFIG, 8),
+            ("best, obs_rate 8", {**CONFIG, "estimator.obs_rate": 8.0}, None))
+    shipped = stroke_observer.SUBSTEPS
+    for label, config, steps in rows:
+        stroke_observer.SUBSTEPS = steps or shipped   # the cores run in this process
+        try:
+            res = _figures(config, ("Sweep0to10Hz", "SquareWave"), NOISE_FREE, record)
+        finally:
+            stroke_observer.SUBSTEPS = shipped
+        for name, r in res.items():
+            err, _, keep = self_sensing_error(r.time, r["plant.d"], r["estimator.d_hat"])
+            vel, v = r["plant.velocity"][keep], r["amplifier.v_out"][keep]
+            k = int(np.argmax(np.abs(err)))
+            fast = np.abs(vel) > 0.02
+            yield (f"  {label}, {name}: {err[k]:+.3f} at {r.time[keep][k]:.3f} s, "
+                   f"{abs(vel[k]) * 1e3:.0f} mm/s, {v[k]:.0f} V; "
+                   f"{np.sqrt(np.mean(err[fast] ** 2)):.3f} / {np.sqrt(np.mean(err[~fast] ** 2)):.3f}")
+
+
 def main(argv=None) -> int:
-    """``python studies/best_configuration.py``: --compare SEEDS, --options, --figure PNG."""
+    """``python studies/best_configuration.py``: --compare SEEDS, --options, --figure PNG,
+    --observer."""
     ap = argparse.ArgumentParser(prog="studies/best_configuration.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--compare", type=int, nargs="+", metavar="SEED",
@@ -178,7 +254,14 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", metavar="PNG",
                     help="the docs' square-wave figure: the paper configuration, the best chain "
                          "without the stroke observer and the best configuration")
+    ap.add_argument("--observer", action="store_true",
+                    help="the stroke observer's tuning, the observer on other chains and on the "
+                         "paper device, and what bounds the best configuration (no noise)")
     args = ap.parse_args(argv)
+    if args.observer:
+        for line in observer_checks():
+            print(line, flush=True)
+        return 0
     if args.figure:
         print(figure(args.figure))
         return 0

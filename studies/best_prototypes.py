@@ -192,7 +192,8 @@ def second_step(data=None):
     estimator parameters, with the shipped core on recorded signals: each point with its own
     physics map fitted on the calibration run; calibration run | Sweep0to10Hz, with the
     measurement noise and without (shipped seeds)."""
-    from best_configuration import CHARGE_FIRST, CONFIG
+    from best_configuration import CHARGE_FIRST
+    from best_configuration import CHAIN_CONFIG as CONFIG   # the chain the tuning was of
     data = data or {(n, q): record(n, q) for n in ("Calibration", "Sweep0to10Hz")
                     for q in (False, True)}
     lag = {"estimator.cf_comb_lag": 0.8e-3}
@@ -243,7 +244,7 @@ def bounds(data=None):
        calibration run: its std, the comb's autocorrelation at one and five sensing periods,
        and the std of its 25 ms moving average against white noise's."""
     from scipy.signal import lfilter
-    from deasense.analysis.best import CONFIG
+    from deasense.analysis.best import CHAIN_CONFIG as CONFIG   # the chain, no observer
     names = ("Calibration", "Sweep0to2Hz", "Sweep0to10Hz")
     data = data or {(n, q): record(n, q) for n in names for q in (False, True)}
     kw = _config_kw(CONFIG)

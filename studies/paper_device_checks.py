@@ -6,8 +6,9 @@
   the first seed of a set, the four validation runs the others);
 * how far the viscoelastic C moves C from C(d) (the device without the session drift);
 * the sensing bench's Tables II and III on the ideal and the paper device, per cell / paper;
-* the ideal device's best configuration, unchanged, against the paper configuration under
-  each single non-ideality of `deasense reproduce`.
+* the ideal device's best chain (CHAIN_CONFIG: the best configuration without its stroke
+  observer), unchanged, against the paper configuration under each single non-ideality of
+  `deasense reproduce`.
 
     python studies/paper_device_checks.py      # about 5 min on 2 cores
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from deasense.analysis import bench, device
 from deasense.analysis.accuracy import error_figures
-from deasense.analysis.best import CONFIG, fit_calibration_for
+from deasense.analysis.best import CHAIN_CONFIG, fit_calibration_for
 from deasense.analysis.reproduce import NONIDEAL, validation_job
 from deasense.core.plant.plant import DEAPlantCore
 from deasense.cosim import project as projects
@@ -62,7 +63,7 @@ def bench_cell(job):
 def nonideal_rows(job):
     key, best = job
     _, common, vonly = NONIDEAL[key]
-    return job, validation_job(key, {**common, **(CONFIG if best else {})}, vonly, {})["rows"]
+    return job, validation_job(key, {**common, **(CHAIN_CONFIG if best else {})}, vonly, {})["rows"]
 
 
 def main():
@@ -88,7 +89,7 @@ def main():
             r = [cells[(fm, fe, d)][k] * 1e3 / ref[fm][j] for fm in BENCH_MECHANICAL
                  for j, fe in enumerate(BENCH_SENSING)]
             print(f"  {t}, {'paper' if d else 'ideal'} device: {min(r):.2f}-{max(r):.2f}")
-    print("\nThe ideal device's best configuration unchanged / paper configuration (peak, RMS):")
+    print("\nThe ideal device's best chain (no observer) unchanged / paper configuration (peak, RMS):")
     for key in NONIDEAL:
         p, b = ni[(key, False)], ni[(key, True)]
         print(f"  {key:10s} " + "  ".join(

@@ -151,7 +151,8 @@ def calibration_run_parameters(config: dict) -> dict:
 def fit_calibration_run(config: dict, result) -> tuple[dict, np.ndarray]:
     """Fit the map ``config`` selects (``estimator.calib_map``; with ``estimator.visco_tau`` > 0
     of the static capacitance, visco_k and visco_tau identified too) to a recorded calibration
-    run after the settling time.  Returns (the fitted estimator parameters, without the
+    run after the settling time; with the drift tracker or the stroke observer on, their
+    mechanics identified on the same run.  Returns (the fitted estimator parameters, without the
     ``estimator.`` prefix; the residual d_hat - d [m] on the samples fitted)."""
     keep = result.time >= result.time[0] + SETTLE_TIME
     visco = float(config.get("estimator.visco_tau", 0.0)) > 0.0

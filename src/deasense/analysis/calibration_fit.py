@@ -265,7 +265,7 @@ def fit_drift_tracker(C_s, v, d, keep, fit: dict, T_s: float, M: int, fc: float 
 #: the corner frequency [Hz] of the state-variable filter through which the stroke
 #: observer's mechanics are fitted (every term alike: no signal is differentiated)
 OBSERVER_FC = 30.0
-#: the samples the observer's fit leaves out after the settling time (the filter's start)
+#: the span [s] after the settling time that the observer's fit leaves out (the filters' start)
 OBSERVER_SKIP = 0.05
 
 
@@ -306,6 +306,7 @@ def fit_stroke_observer(d, v, i, Rs_hat, keep, fit: dict, calib_map: int, T_s: f
     ``estimator.`` prefix.
     """
     from scipy.optimize import minimize_scalar
+    from scipy.signal import lfilter
     from ..core.estimator.stroke_observer import D_SCALE, R_TERMS
     d = np.asarray(d, dtype=float)
     v, i, Rs_hat = (np.asarray(a, dtype=float) for a in (v, i, Rs_hat))
@@ -326,7 +327,6 @@ def fit_stroke_observer(d, v, i, Rs_hat, keep, fit: dict, calib_map: int, T_s: f
 
     def solve(tau):
         # e_v as the observer has it: the strain low-passed up to the sample before
-        from scipy.signal import lfilter
         a = T_s / tau
         ev = np.empty_like(e)
         ev[0] = e[0]
